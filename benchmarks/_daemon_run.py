@@ -43,7 +43,7 @@ def start_daemon(config: Path, duration: Optional[float]) -> subprocess.Popen:
 
 def final_log(stderr_text: str) -> dict[str, Any]:
     """The daemon's last `stopped` log event."""
-    from rip_daemon.logs import last_event
+    from rip_daemon.service.logs import last_event
 
     event = last_event(stderr_text, "stopped")
     if event is None:

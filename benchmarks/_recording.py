@@ -13,9 +13,9 @@ from pathlib import Path
 from typing import Any
 from unittest import mock
 
-import rip_daemon.session as session_module
+import rip_daemon.run.session as session_module
 from rip_daemon.config import Config, DriverConfig, load_config
-from rip_daemon.simulate import run_simulation
+from rip_daemon.run.simulate import run_simulation
 
 REPO = Path(__file__).resolve().parent.parent
 PAPER_SIM = REPO / "config" / "paper-sim.yaml"

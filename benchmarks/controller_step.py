@@ -24,9 +24,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _recording import PAPER_SIM, estimator_gain, load, recorded_simulation  # noqa: E402
 
 from hal import clamp_voltage  # noqa: E402
-from rip_daemon.controller import ObserverLqrController  # noqa: E402
-from rip_daemon.design import Design  # noqa: E402
-from rip_daemon.session import design_from_config  # noqa: E402
+from rip_daemon.control.observer_lqr import ObserverLqrController  # noqa: E402
+from rip_daemon.control.design import Design  # noqa: E402
+from rip_daemon.run.session import design_from_config  # noqa: E402
 
 TARGET_P99_US = 30.0
 WARMUP_TICKS = 5000
@@ -152,7 +152,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "inputs": f"recorded encoder readings and r of {args.config.name} (run_simulation), repeated",
         "u_max_abs_difference_V": max_diff,
         "u_saturated_fraction": saturated,
-        "plain": {"impl": "rip_daemon.controller.ObserverLqrController.step", **s_plain},
+        "plain": {"impl": "rip_daemon.control.observer_lqr.ObserverLqrController.step", **s_plain},
         "numpy": {"impl": "numpy matrices (K 1x4, L, Phi, Gamma_y 2x2, Gamma_u 2), saturation by "
                           "hal.clamp_voltage", **s_numpy},
         "ratio_numpy_over_plain": {"p50": s_numpy["p50_us"] / s_plain["p50_us"],

@@ -36,9 +36,9 @@ sys.path.insert(0, str(REPO / "tests"))
 import grpc  # noqa: E402
 import nidaqmx  # noqa: E402
 
-from rip_daemon.clock import MonotonicClock, VirtualClock  # noqa: E402
+from rip_daemon.run.clock import MonotonicClock, VirtualClock  # noqa: E402
 from rip_daemon.config import Config, config_from_data  # noqa: E402
-from rip_daemon.session import build_session  # noqa: E402
+from rip_daemon.run.session import build_session  # noqa: E402
 
 PAPER_SIM = REPO / "config" / "paper-sim.yaml"
 SERVER = REPO / "tests" / "nidaqmx_grpc_server.py"

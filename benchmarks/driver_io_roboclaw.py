@@ -45,9 +45,9 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from hal.sim.config import SimConfig  # noqa: E402
-from rip_daemon.clock import MonotonicClock, VirtualClock  # noqa: E402
+from rip_daemon.run.clock import MonotonicClock, VirtualClock  # noqa: E402
 from rip_daemon.config import DriverConfig, load_config  # noqa: E402
-from rip_daemon.session import build_session  # noqa: E402
+from rip_daemon.run.session import build_session  # noqa: E402
 from tests.roboclaw_emulator import RoboclawEmulator  # noqa: E402
 
 ROBOCLAW_YAML = REPO / "config" / "roboclaw.yaml"
@@ -209,7 +209,7 @@ def run(duration_s: float, realtime: bool, *, apply_rt: bool = False,
         emulator = _InProcessEmulator(clock.now, base, paper.driver.sections.get("sim") or SimConfig())
     try:
         if realtime and apply_rt:
-            from rip_daemon.realtime import apply_realtime
+            from rip_daemon.service.realtime import apply_realtime
             restorer = _SchedulingRestorer()
             rt_state = apply_realtime(base.loop.realtime)
         rc = dataclasses.replace(base.driver.settings, port=emulator.path)

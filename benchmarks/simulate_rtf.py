@@ -1,6 +1,6 @@
 """Benchmark: the 40-s paper scenario through run_simulation as a real-time factor, next to python-control.
 
-rip-daemon: `rip_daemon.simulate.run_simulation` (the daemon's own loop, lockstep virtual clock).
+rip-daemon: `rip_daemon.run.simulate.run_simulation` (the daemon's own loop, lockstep virtual clock).
 python-control: `control.input_output_response` on an `interconnect` of two discrete-time
 NonlinearIOSystems (dt = the loop period): the plant (FurutaDynamics.derivative integrated over each
 period with the voltage held, by the same RK4 substeps as the sim driver) and the observer + LQR +
@@ -30,12 +30,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _recording import PAPER_SIM, Trajectory, estimator_gain, load, recorded_simulation, with_encoder_counts  # noqa: E402
 
-from hal.sim.furuta import FurutaDynamics, rk4_step  # noqa: E402
+from furuta import FurutaDynamics, rk4_step  # noqa: E402
 from rip_daemon.config import Config  # noqa: E402
-from rip_daemon.design import Design  # noqa: E402
-from rip_daemon.reference import StepSchedule  # noqa: E402
-from rip_daemon.session import default_duration, design_from_config, with_sim_driver  # noqa: E402
-from rip_daemon.simulate import run_simulation  # noqa: E402
+from rip_daemon.control.design import Design  # noqa: E402
+from rip_daemon.control.reference import StepSchedule  # noqa: E402
+from rip_daemon.run.session import default_duration, design_from_config, with_sim_driver  # noqa: E402
+from rip_daemon.run.simulate import run_simulation  # noqa: E402
 
 TARGET_RTF = 100.0
 NO_QUANTISATION_COUNTS = 1 << 40   # 5.7e-12 rad per count: quantisation far below anything measured
@@ -237,7 +237,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                      "ticks": rd_result["ticks"], "substeps": config.driver.settings.substeps,
                      "encoder_counts_per_rev": counts},
         "rip_daemon": {
-            "entry": "rip_daemon.simulate.run_simulation (lockstep loop, sim driver)",
+            "entry": "rip_daemon.run.simulate.run_simulation (lockstep loop, sim driver)",
             "wall_s": rd_wall, "wall_s_median": rd_med,
             "loop_wall_s": rd_loop_wall,
             "realtime_factor": [duration / w for w in rd_wall], "realtime_factor_median": rd_rtf,

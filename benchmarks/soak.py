@@ -29,7 +29,7 @@ def main() -> None:
     ap.add_argument("--warmup", type=float, default=10.0)
     ap.add_argument("--out", help="also write the JSON here")
     args = ap.parse_args()
-    from rip_daemon.control_socket import ControlSocketError, request
+    from rip_daemon.service.control_socket import ControlSocketError, request
 
     work = tmpdir("rip-soak-")
     disturbance = None

@@ -23,7 +23,7 @@ from _daemon_run import start_daemon, tmpdir, wait_for, write_config  # noqa: E4
 
 
 def balancing(sock: Path) -> bool:
-    from rip_daemon.control_socket import ControlSocketError, request
+    from rip_daemon.service.control_socket import ControlSocketError, request
 
     try:
         return request(str(sock), {"cmd": "status"}, timeout_s=0.5)["status"]["state"] == "balancing"
@@ -32,7 +32,7 @@ def balancing(sock: Path) -> bool:
 
 
 def one(how: str) -> dict:
-    from rip_daemon.control_socket import request
+    from rip_daemon.service.control_socket import request
 
     work = tmpdir("rip-stop-")
     proc = start_daemon(write_config(work), None)

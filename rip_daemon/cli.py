@@ -108,7 +108,7 @@ def _join_negative_values(argv: list[str]) -> list[str]:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of the console script; returns the exit code."""
-    from rip_daemon.logs import configure_logging  # structlog: the heaviest import `stop` needs
+    from rip_daemon.service.logs import configure_logging  # structlog: the heaviest import `stop` needs
 
     argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
     try:
@@ -147,21 +147,21 @@ def load_config(path: str):
 def _dispatch(args: argparse.Namespace) -> int:
     cmd = args.command
     if cmd == "design":
-        from rip_daemon.report import design_dict, design_text
-        from rip_daemon.session import design_from_config
+        from rip_daemon.reports.design_report import design_dict, design_text
+        from rip_daemon.run.session import design_from_config
 
         design = design_from_config(load_config(args.config))
         print(json.dumps(design_dict(design), indent=2) if args.json else design_text(design))
         return 0
     if cmd == "simulate":
-        from rip_daemon.simulate import run_simulation, simulation_text
+        from rip_daemon.run.simulate import run_simulation, simulation_text
 
         result = run_simulation(load_config(args.config), duration=args.duration, plant=args.plant,
                                 initial_state=args.initial_state, telemetry_path=args.telemetry)
         print(json.dumps(result, indent=2) if args.json else simulation_text(result))
         return 0
     if cmd == "start":
-        from rip_daemon.daemon import ControlSocketInUse, run_daemon, summary_text
+        from rip_daemon.service.daemon import ControlSocketInUse, run_daemon, summary_text
 
         try:
             result = run_daemon(load_config(args.config), duration=args.duration, socket_path=args.socket)
@@ -173,17 +173,17 @@ def _dispatch(args: argparse.Namespace) -> int:
     if cmd in ("stop", "status"):
         return _talk(args)
     if cmd == "safe-off":
-        from rip_daemon.tools import safe_off
+        from rip_daemon.service.oneshot import safe_off
 
         print(safe_off(load_config(args.config)))
         return 0
     if cmd == "probe":
-        from rip_daemon.tools import probe
+        from rip_daemon.service.oneshot import probe
 
         probe(load_config(args.config), duration=args.duration, rate_hz=args.rate)
         return 0
     if cmd == "plot":
-        from rip_daemon.plot import plot_run
+        from rip_daemon.reports.plot import plot_run
 
         print(plot_run(args.csv, args.output))
         return 0
@@ -191,7 +191,7 @@ def _dispatch(args: argparse.Namespace) -> int:
 
 
 def _talk(args: argparse.Namespace) -> int:
-    from rip_daemon.control_socket import ControlSocketError, request
+    from rip_daemon.service.control_socket import ControlSocketError, request
 
     try:
         reply = request(args.socket, {"cmd": args.command})

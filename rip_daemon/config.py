@@ -15,9 +15,9 @@ import numpy as np
 import yaml
 
 from hal import DRIVER_KINDS, driver_config_class
-from hal.sim.furuta import FurutaParameters
+from furuta import FurutaParameters
 from rip_daemon.errors import DEFAULT_SOCKET
-from rip_daemon.reference import Step
+from rip_daemon.control.reference import Step
 from rip_daemon.schema import ConfigError, convert, from_mapping, key_text, number
 
 MAX_CONFIG_BYTES = 1 << 20

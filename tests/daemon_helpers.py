@@ -51,7 +51,7 @@ def spawn(*args: str, env: Optional[dict] = None) -> subprocess.Popen:
 
 def status(socket_path: Path) -> Optional[dict[str, Any]]:
     """The daemon's status, or None while it is not answering yet."""
-    from rip_daemon.control_socket import ControlSocketError, request
+    from rip_daemon.service.control_socket import ControlSocketError, request
 
     try:
         reply = request(str(socket_path), {"cmd": "status"}, timeout_s=1.0)
@@ -77,7 +77,7 @@ def telemetry(tmp_path: Path) -> list[dict[str, str]]:
 
 
 def stopped_event(stderr_text: str) -> dict[str, Any]:
-    from rip_daemon.logs import last_event
+    from rip_daemon.service.logs import last_event
 
     event = last_event(stderr_text, "stopped")
     assert event is not None, f"no 'stopped' event in:\n{stderr_text[-3000:]}"

@@ -8,7 +8,7 @@ errors travel as NI's server sends them: a non-OK status with the DAQmx code in 
 trailing metadata, which nidaqmx turns into a DaqError.
 
 Behind the RPCs sits `QnetRig`, the physical pendulum: the project's nonlinear Furuta model
-(hal.sim.furuta) integrated with fixed RK4 steps up to an injected clock's time (the loop's
+(furuta) integrated with fixed RK4 steps up to an injected clock's time (the loop's
 VirtualClock for lockstep tests, time.monotonic for real-time benchmarks), quadrature encoders
 with 512 lines that count from where they were when their counter task started (DAQmx
 semantics), an amplifier of configurable gain behind an enable line, and a "hand" that raises
@@ -42,7 +42,7 @@ import session_pb2  # nidevice_grpc.Session, shipped with nidaqmx[grpc]
 from nidaqmx.constants import AngleUnits, EncoderType
 from nidaqmx.error_codes import DAQmxErrors
 
-from hal.sim.furuta import FurutaDynamics, FurutaParameters, rk4_step
+from furuta import FurutaDynamics, FurutaParameters, rk4_step
 
 Clock = Callable[[], float]
 

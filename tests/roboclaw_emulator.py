@@ -47,7 +47,7 @@ from hal.base import DriverContext
 from hal.roboclaw import protocol as p
 from hal.sim.config import SimConfig
 from hal.sim.driver import SimDriver
-from hal.sim.furuta import FurutaParameters
+from furuta import FurutaParameters
 
 PACKET_GAP_S = 0.010          # the device discards a packet with a longer gap between bytes
 POLL_S = 0.002                # how often the thread looks at the serial timeout without traffic
@@ -421,7 +421,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     sim = sim_source.driver.sections.get("sim") or SimConfig()
     rt: dict = {"applied": [], "refused": {}}
     if args.realtime:
-        from rip_daemon.realtime import apply_realtime
+        from rip_daemon.service.realtime import apply_realtime
         state = apply_realtime(base.loop.realtime)   # before the serving thread: it inherits it
         rt = {"applied": state.applied, "refused": state.refused}
     done = threading.Event()

@@ -17,10 +17,10 @@ import pytest
 import yaml
 
 from rip_daemon.config import MAX_CONFIG_BYTES, Config, config_from_data, load_config, parse_config
-from rip_daemon.design import DesignError
-from rip_daemon.model import linearise
+from rip_daemon.control.design import DesignError
+from furuta.linear import linearise
 from rip_daemon.schema import ConfigError
-from rip_daemon.session import design_from_config
+from rip_daemon.run.session import design_from_config
 
 PAPER_SIM = Path(__file__).resolve().parents[1] / "config" / "paper-sim.yaml"
 PAPER_K = [-3.8730, -49.9263, -2.0590, -3.630]
@@ -524,7 +524,7 @@ def test_utf16_file_is_not_utf8(tmp_path):
 
 
 @pytest.mark.parametrize("snippet", [
-    "plant: !!python/object:hal.sim.furuta.FurutaParameters {arm_mass: 1.0}",
+    "plant: !!python/object:furuta.FurutaParameters {arm_mass: 1.0}",
     "plant: !!python/object/new:dict {}",
     "plant: !!python/name:os.system",
     "plant: !!python/module:os",

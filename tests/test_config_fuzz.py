@@ -33,13 +33,13 @@ from hypothesis import strategies as st
 
 import hal
 import hal.base
-import rip_daemon.session
-import rip_daemon.tools
-from rip_daemon.clock import VirtualClock
+import rip_daemon.run.session
+import rip_daemon.service.oneshot
+from rip_daemon.run.clock import VirtualClock
 from rip_daemon.config import MAX_CONFIG_BYTES, Config, config_from_data, load_config, parse_config
-from rip_daemon.design import DesignError
+from rip_daemon.control.design import DesignError
 from rip_daemon.schema import ConfigError
-from rip_daemon.session import build_session, design_from_config
+from rip_daemon.run.session import build_session, design_from_config
 
 PAPER_SIM = Path(__file__).resolve().parents[1] / "config" / "paper-sim.yaml"
 BASE_TEXT = PAPER_SIM.read_text(encoding="utf-8")
@@ -72,7 +72,7 @@ def driver_spy():
 
     with pytest.MonkeyPatch.context() as mp:
         create = spy("create_driver", hal.create_driver)
-        for owner in (hal, rip_daemon.session, rip_daemon.tools):
+        for owner in (hal, rip_daemon.run.session, rip_daemon.service.oneshot):
             mp.setattr(owner, "create_driver", create)
         mp.setattr(hal, "driver_class", spy("driver_class", hal.driver_class))
         mp.setattr(hal.base.Driver, "open", spy("Driver.open", hal.base.Driver.open))

@@ -17,7 +17,7 @@ from typing import Callable, Iterator, Optional
 
 import pytest
 
-from rip_daemon.control_socket import (
+from rip_daemon.service.control_socket import (
     STOP_REASON,
     AlreadyRunningError,
     ClientError,
@@ -27,7 +27,7 @@ from rip_daemon.control_socket import (
     SocketPathError,
     request,
 )
-from rip_daemon.stats import Histogram
+from rip_daemon.run.stats import Histogram
 
 MAX_POLLS = 2000  # a safety cap for loops that wait on the server; never a timing assertion
 

@@ -7,8 +7,8 @@ import random
 import numpy as np
 import pytest
 
-from rip_daemon.controller import ObserverLqrController
-from rip_daemon.session import design_from_config
+from rip_daemon.control.observer_lqr import ObserverLqrController
+from rip_daemon.run.session import design_from_config
 
 
 def matrix_law(design, eta, y, r, limit):

@@ -17,9 +17,9 @@ import experiments as ex  # noqa: E402
 from estimators import BackwardDifferenceLqrController, FilteredDifferenceLqrController  # noqa: E402
 from hal.sim.config import DisturbanceConfig  # noqa: E402
 from rip_daemon.config import Config, load_config  # noqa: E402
-from rip_daemon.controller import ObserverLqrController  # noqa: E402
-from rip_daemon.plot import read_telemetry  # noqa: E402
-from rip_daemon.simulate import run_simulation  # noqa: E402
+from rip_daemon.control.observer_lqr import ObserverLqrController  # noqa: E402
+from rip_daemon.reports.plot import read_telemetry  # noqa: E402
+from rip_daemon.run.simulate import run_simulation  # noqa: E402
 
 NOISE = 0.001  # rad, about a third of an encoder count
 ESTIMATORS: dict[str, Callable[..., Any]] = {

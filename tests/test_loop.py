@@ -6,9 +6,9 @@ import csv
 
 import pytest
 
-from rip_daemon.clock import VirtualClock
-from rip_daemon.session import build_session, with_sim_driver
-from rip_daemon.supervisor import FAULT, STOPPED
+from rip_daemon.run.clock import VirtualClock
+from rip_daemon.run.session import build_session, with_sim_driver
+from rip_daemon.safety.supervisor import FAULT, STOPPED
 
 
 class StallingClock(VirtualClock):

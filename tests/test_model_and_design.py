@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hal.sim.furuta import FurutaDynamics, FurutaParameters
-from rip_daemon.design import DesignError, build_design
-from rip_daemon.model import linearise
-from rip_daemon.session import design_from_config
+from furuta import FurutaDynamics, FurutaParameters
+from rip_daemon.control.design import DesignError, build_design
+from furuta.linear import linearise
+from rip_daemon.run.session import design_from_config
 
 # Printed in the paper, Eq. (38) and Section 4.1.
 PAPER_A_ROWS = [[0, -55.0963, -6.2835, 1.8159], [0, 168.4091, 6.2104, -5.5506]]

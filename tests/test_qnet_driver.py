@@ -28,9 +28,9 @@ from nidaqmx_grpc_server import (IMPLEMENTED_RPCS, NidaqmxTestServer, QnetRig,  
 from hal import DriverConfigError, DriverContext, DriverOpenError, create_driver  # noqa: E402
 from hal.qnet.config import GrpcConfig, QnetConfig  # noqa: E402
 from hal.qnet.driver import wrap_angle  # noqa: E402
-from rip_daemon.clock import VirtualClock  # noqa: E402
+from rip_daemon.run.clock import VirtualClock  # noqa: E402
 from rip_daemon.config import Config, config_from_data, load_config  # noqa: E402
-from rip_daemon.session import Session, build_session  # noqa: E402
+from rip_daemon.run.session import Session, build_session  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 PAPER_SIM = REPO / "config" / "paper-sim.yaml"

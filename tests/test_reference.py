@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from rip_daemon.reference import Step, StepSchedule
+from rip_daemon.control.reference import Step, StepSchedule
 
 
 def test_paper_section_4_1_levels():

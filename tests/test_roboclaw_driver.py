@@ -24,9 +24,9 @@ from hal.roboclaw import protocol as p
 from hal.roboclaw.config import RoboclawConfig
 from hal.roboclaw.driver import RoboclawDriver
 from hal.sim.config import SimConfig
-from rip_daemon.clock import VirtualClock
+from rip_daemon.run.clock import VirtualClock
 from rip_daemon.config import Config, DriverConfig, load_config
-from rip_daemon.session import Session, build_session, design_from_config
+from rip_daemon.run.session import Session, build_session, design_from_config
 from tests.roboclaw_emulator import RoboclawEmulator
 
 REPO = Path(__file__).resolve().parent.parent

@@ -17,8 +17,8 @@ from typing import Iterator
 import pytest
 from structlog.testing import capture_logs
 
-from rip_daemon.sd_notify import Notifier, status_line, watchdog_usec_from
-from rip_daemon.stats import Histogram
+from rip_daemon.service.sd_notify import Notifier, status_line, watchdog_usec_from
+from rip_daemon.run.stats import Histogram
 
 
 class FakeTime:

@@ -10,8 +10,8 @@ from hal import DriverContext, DriverIOError
 from hal.sim.config import DisturbanceConfig, SimConfig
 from hal.sim.disturbance import Disturbance
 from hal.sim.driver import SimDriver
-from hal.sim.furuta import FurutaDynamics, FurutaParameters, rk4_step
-from rip_daemon.clock import VirtualClock
+from furuta import FurutaDynamics, FurutaParameters, rk4_step
+from rip_daemon.run.clock import VirtualClock
 
 FRICTIONLESS = FurutaParameters(arm_friction=0.0, pendulum_damping=0.0)
 

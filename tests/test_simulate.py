@@ -11,7 +11,7 @@ import sys
 import pytest
 
 from hal.sim.config import FAULT_KINDS, FaultConfig
-from rip_daemon.simulate import run_simulation
+from rip_daemon.run.simulate import run_simulation
 from tests.conftest import PAPER_SIM, with_sim
 
 PAPER_REVERSE_UNDERSHOOT = 0.0966  # Section 4.1: 9.66 % of the step before each step

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from rip_daemon.supervisor import BALANCING, FAULT, STOPPED, WAITING, Supervisor
+from rip_daemon.safety.supervisor import BALANCING, FAULT, STOPPED, WAITING, Supervisor
 from tests.conftest import with_limits
 
 T = 0.005

@@ -22,7 +22,7 @@ import math
 from typing import Literal
 
 from hal.base import clamp_voltage
-from rip_daemon.design import Design
+from rip_daemon.control.design import Design
 
 Discretisation = Literal["matched", "tustin"]
 

@@ -1,7 +1,7 @@
 """The paper's experiments (Sections 4.2.2, 4.2.3) and observer vs differentiation, through the daemon's loop.
 
-Every run goes through the project's own path: `rip_daemon.simulate.run_simulation`, or
-`rip_daemon.session.build_session` + `ControlLoop.run` on a virtual clock when a different
+Every run goes through the project's own path: `rip_daemon.run.simulate.run_simulation`, or
+`rip_daemon.run.session.build_session` + `ControlLoop.run` on a virtual clock when a different
 velocity estimator is swapped into `session.loop.controller` (it only calls that interface).
 Tables go to docs/experiments-results.md (and to the marked blocks of docs/experiments.md),
 plots to docs/img/*.png, the markdown also to stdout.
@@ -35,12 +35,12 @@ for _p in (str(ROOT), str(TOOLS)):
 from estimators import BackwardDifferenceLqrController, FilteredDifferenceLqrController  # noqa: E402
 from hal.sim.config import DisturbanceConfig  # noqa: E402
 from rip_daemon.config import Config, DriverConfig, ReferenceConfig, load_config  # noqa: E402
-from rip_daemon.controller import ObserverLqrController  # noqa: E402
-from rip_daemon.design import Design  # noqa: E402
-from rip_daemon.plot import read_telemetry  # noqa: E402
-from rip_daemon.reference import Step  # noqa: E402
-from rip_daemon.session import design_from_config  # noqa: E402
-from rip_daemon.simulate import run_simulation  # noqa: E402
+from rip_daemon.control.observer_lqr import ObserverLqrController  # noqa: E402
+from rip_daemon.control.design import Design  # noqa: E402
+from rip_daemon.reports.plot import read_telemetry  # noqa: E402
+from rip_daemon.control.reference import Step  # noqa: E402
+from rip_daemon.run.session import design_from_config  # noqa: E402
+from rip_daemon.run.simulate import run_simulation  # noqa: E402
 
 BASE_CONFIG = ROOT / "config" / "paper-sim.yaml"
 EXPERIMENT_CONFIG = ROOT / "config" / "paper-experiment.yaml"
@@ -232,7 +232,7 @@ def linear_sine_response(design: Design, frequency: float, amplitude: float) -> 
     loop (ZOH plant, the project's discrete observer and K) with the disturbance taken as held
     over each period; only below the Nyquist frequency, where a sampled model means something.
     """
-    from rip_daemon.model import C_MATRIX
+    from furuta.linear import C_MATRIX
 
     w = 2.0 * math.pi * frequency
     g = np.linalg.solve(1j * w * np.eye(4) - design.A, design.B).ravel() * amplitude
@@ -691,7 +691,7 @@ def run_schedule(opts: Options) -> str:
         res = run_simulation(config, duration=duration, telemetry_path=csv_path)
         img = None
         if opts.plots and _plt() is not None:
-            from rip_daemon.plot import plot_run
+            from rip_daemon.reports.plot import plot_run
             out = DOCS / "img" / "experiment-schedule.png"
             out.parent.mkdir(parents=True, exist_ok=True)
             plot_run(csv_path, str(out))

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from rip_daemon.config import Config, load_config
-from rip_daemon.plot import plot_run
-from rip_daemon.session import design_from_config
-from rip_daemon.simulate import run_simulation
+from rip_daemon.reports.plot import plot_run
+from rip_daemon.run.session import design_from_config
+from rip_daemon.run.simulate import run_simulation
 
 REPO = Path(__file__).resolve().parents[2]
 PAPER_SIM = REPO / "config" / "paper-sim.yaml"

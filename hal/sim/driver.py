@@ -14,7 +14,7 @@ from hal.base import Driver, DriverContext, wrap_angle
 from hal.errors import DriverConfigError, DriverIOError
 from hal.sim.config import SimConfig
 from hal.sim.disturbance import Disturbance
-from hal.sim.furuta import FurutaDynamics, FurutaParameters, LinearDynamics, rk4_step
+from furuta import FurutaDynamics, FurutaParameters, LinearDynamics, rk4_step
 
 ENCODER_JUMP_RAD = 1.0  # what an `encoder_jump` fault adds to the arm reading
 

@@ -12,7 +12,7 @@ matrix products (benchmarks/controller_step.py measures both).
 from __future__ import annotations
 
 from hal.base import clamp_voltage
-from rip_daemon.design import Design
+from rip_daemon.control.design import Design
 
 
 class ObserverLqrController:

@@ -12,15 +12,15 @@ import signal
 from dataclasses import dataclass
 from typing import Any, Optional
 
-from rip_daemon.clock import MonotonicClock, VirtualClock
+from rip_daemon.run.clock import MonotonicClock, VirtualClock
 from rip_daemon.config import Config
-from rip_daemon.control_socket import ControlServer, ControlSocketError
-from rip_daemon.loop import DRIVER_FAULT_PREFIX, ControlLoop
-from rip_daemon.logs import Throttle, get_logger
-from rip_daemon.realtime import apply_realtime
-from rip_daemon.report import plain
-from rip_daemon.sd_notify import Notifier
-from rip_daemon.session import build_session, design_from_config
+from rip_daemon.service.control_socket import ControlServer, ControlSocketError
+from rip_daemon.run.loop import DRIVER_FAULT_PREFIX, ControlLoop
+from rip_daemon.service.logs import Throttle, get_logger
+from rip_daemon.service.realtime import apply_realtime
+from rip_daemon.jsonable import plain
+from rip_daemon.service.sd_notify import Notifier
+from rip_daemon.run.session import build_session, design_from_config
 
 EXIT_OK = 0
 EXIT_DRIVER = 3

@@ -13,13 +13,13 @@ import time
 from typing import Callable, Optional, Protocol, Sequence
 
 from hal import Driver, HalError
-from rip_daemon.clock import Clock
-from rip_daemon.controller import ObserverLqrController
-from rip_daemon.reference import StepSchedule
-from rip_daemon.stats import Histogram
-from rip_daemon.summary import RunSummary
-from rip_daemon.supervisor import BALANCING, FAULT, Supervisor
-from rip_daemon.telemetry import TelemetryWriter
+from rip_daemon.run.clock import Clock
+from rip_daemon.control.observer_lqr import ObserverLqrController
+from rip_daemon.control.reference import StepSchedule
+from rip_daemon.run.stats import Histogram
+from rip_daemon.reports.summary import RunSummary
+from rip_daemon.safety.supervisor import BALANCING, FAULT, Supervisor
+from rip_daemon.service.telemetry import TelemetryWriter
 
 
 DRIVER_FAULT_PREFIX = "driver error: "  # a latched fault with this reason is the driver failing (exit 3)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from typing import Any, Optional
 
-from rip_daemon.reference import StepSchedule
+from rip_daemon.control.reference import StepSchedule
 
 SETTLE_BAND_RAD = 0.02
 

@@ -9,20 +9,20 @@ from typing import Callable, Literal, Optional, Sequence
 
 from hal import DriverContext, create_driver
 from hal.sim.config import SimConfig
-from rip_daemon.clock import Clock
+from rip_daemon.run.clock import Clock
 from rip_daemon.config import Config, DriverConfig
-from rip_daemon.controller import ObserverLqrController
+from rip_daemon.control.observer_lqr import ObserverLqrController
 import numpy as np
 
-from rip_daemon.design import Design, build_design
+from rip_daemon.control.design import Design, build_design
 from rip_daemon.errors import DesignError
-from rip_daemon.loop import ControlLoop, Service
-from rip_daemon.model import linearise
-from rip_daemon.reference import StepSchedule
+from rip_daemon.run.loop import ControlLoop, Service
+from furuta.linear import linearise
+from rip_daemon.control.reference import StepSchedule
 from rip_daemon.schema import ConfigError
-from rip_daemon.summary import RunSummary
-from rip_daemon.supervisor import Supervisor
-from rip_daemon.telemetry import TelemetryWriter
+from rip_daemon.reports.summary import RunSummary
+from rip_daemon.safety.supervisor import Supervisor
+from rip_daemon.service.telemetry import TelemetryWriter
 
 PlantKind = Literal["nonlinear", "linear"]
 

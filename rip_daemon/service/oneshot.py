@@ -8,7 +8,7 @@ import time
 from typing import Optional
 
 from hal import DriverContext, create_driver
-from rip_daemon.clock import MonotonicClock
+from rip_daemon.run.clock import MonotonicClock
 from rip_daemon.config import Config
 
 

@@ -1,31 +1,13 @@
-"""Plain-data views of a design and a run, for `--json` output and the status reply."""
+"""`design`: the design as a JSON object (`design --json`) and as a short text."""
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
-from rip_daemon.design import Design
-
-
-def plain(value: Any) -> Any:
-    """numpy arrays and complex numbers as JSON-ready lists ([re, im] for complex); NaN as None."""
-    if isinstance(value, np.ndarray):
-        return [plain(v) for v in value.tolist()] if value.ndim else plain(value.item())
-    if isinstance(value, (list, tuple)):
-        return [plain(v) for v in value]
-    if isinstance(value, complex):
-        return [value.real, value.imag]
-    if isinstance(value, (np.floating, float)):
-        v = float(value)
-        return v if math.isfinite(v) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
+from rip_daemon.control.design import Design
+from rip_daemon.jsonable import plain
 
 
 def _poles(values: np.ndarray) -> list[list[float]]:

@@ -5,11 +5,11 @@ from __future__ import annotations
 import time
 from typing import Any, Callable, Optional, Sequence
 
-from rip_daemon.clock import VirtualClock
+from rip_daemon.run.clock import VirtualClock
 from rip_daemon.config import Config
-from rip_daemon.design import Design
-from rip_daemon.report import plain
-from rip_daemon.session import PlantKind, build_session, default_duration, design_from_config, with_sim_driver
+from rip_daemon.control.design import Design
+from rip_daemon.jsonable import plain
+from rip_daemon.run.session import PlantKind, build_session, default_duration, design_from_config, with_sim_driver
 
 
 def run_simulation(config: Config, *, duration: Optional[float] = None, plant: PlantKind = "nonlinear",

@@ -1,8 +1,8 @@
-"""Physically correct nonlinear Furuta-pendulum dynamics and the plant parameters.
+"""Physically correct nonlinear Furuta-pendulum dynamics, its linear counterpart, and RK4.
 
 Arm: a uniform rod of mass M1, length L1, turning about its end. Pendulum: a uniform rod of
 mass M2, length L2, pivoted at the arm tip, beta = 0 upright. Lagrangian (paper Eq. 4-7 with
-the typos of NOTES.md corrected, as in Cazzolato and Prime 2011):
+its typos corrected, as in Cazzolato and Prime 2011; docs/model.md derives it):
 
   T = (M1 L1^2/6 + M2 L1^2/2 + M2 L2^2 sin^2(b)/6) a'^2 + M2 L1 L2 cos(b) a' b'/2 + M2 L2^2 b'^2/6
   V = M2 g L2 cos(b) / 2,   Q = [tau - Br a', -Bp b'],   tau = Kt (V - Km a') / Rm.
@@ -13,26 +13,8 @@ Written with plain floats: a 4-state model is far cheaper in Python than small n
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
-_POSITIVE = {"positive": True}
-_NON_NEGATIVE = {"non_negative": True}
-
-
-@dataclass(frozen=True)
-class FurutaParameters:
-    """Plant parameters in SI units (config `plant:`); defaults are the paper's Table 1."""
-
-    arm_mass: float = field(default=0.095, metadata=_POSITIVE)
-    pendulum_mass: float = field(default=0.024, metadata=_POSITIVE)
-    arm_length: float = field(default=0.085, metadata=_POSITIVE)
-    pendulum_length: float = field(default=0.129, metadata=_POSITIVE)
-    arm_friction: float = field(default=0.0015, metadata=_NON_NEGATIVE)
-    pendulum_damping: float = field(default=0.0005, metadata=_NON_NEGATIVE)
-    torque_constant: float = field(default=0.042, metadata=_POSITIVE)
-    back_emf_constant: float = field(default=0.042, metadata=_POSITIVE)
-    armature_resistance: float = field(default=8.4, metadata=_POSITIVE)
-    gravity: float = field(default=9.8, metadata=_POSITIVE)
+from furuta.parameters import FurutaParameters
 
 
 class FurutaDynamics:

@@ -23,7 +23,7 @@ import scipy.linalg
 import scipy.signal
 
 from rip_daemon.errors import DesignError
-from rip_daemon.model import C_MATRIX
+from furuta.linear import C_MATRIX
 
 
 @dataclass(frozen=True)

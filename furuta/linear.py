@@ -1,10 +1,14 @@
-"""Plant parameters -> the linearised model x' = A x + B u, y = C x (paper Eq. 12-13, 38)."""
+"""Plant parameters -> the linearised model x' = A x + B u, y = C x (paper Eq. 12-13, 38).
+
+The closed forms are the Jacobian of `furuta.dynamics.FurutaDynamics` at the upright equilibrium
+(tests/test_model_and_design.py checks that numerically); docs/model.md derives them.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-from hal.sim.furuta import FurutaParameters
+from furuta.parameters import FurutaParameters
 
 C_MATRIX = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
 
@@ -27,4 +31,20 @@ def linearise(p: FurutaParameters) -> tuple[np.ndarray, np.ndarray]:
     b = np.zeros((4, 1))
     b[2, 0] = 12.0 * kt / (l1 * l1 * rm * den)
     b[3, 0] = -18.0 * kt / (rm * l1 * l2 * den)
+    return a, b
+
+
+class ModelError(ValueError):
+    """These parameters give no usable linear model (a division by zero, an overflow, a NaN)."""
+
+
+def checked_linearise(p: FurutaParameters) -> tuple[np.ndarray, np.ndarray]:
+    """`linearise`, refusing parameters whose A or B is not finite."""
+    with np.errstate(all="ignore"):
+        try:
+            a, b = linearise(p)
+        except (ZeroDivisionError, OverflowError):
+            raise ModelError("these parameters give no finite linear model") from None
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise ModelError("these parameters give no finite linear model")
     return a, b

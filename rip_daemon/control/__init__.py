@@ -1,0 +1,1 @@
+"""The control law and its design: the controller interface, observer + LQR, reference schedule."""

@@ -1,0 +1,1 @@
+"""Reports: design and run summaries for people and for --json, and plots of telemetry."""

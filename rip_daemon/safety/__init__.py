@@ -1,0 +1,1 @@
+"""Safety: the states, the fault kinds and the supervisor that alone decides them."""
