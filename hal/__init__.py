@@ -9,7 +9,8 @@ from __future__ import annotations
 import importlib
 
 from hal.base import Driver, DriverContext, clamp_voltage
-from hal.errors import DriverConfigError, DriverIOError, DriverOpenError, HalError
+from hal.errors import (DriverConfigError, DriverIOError, DriverOpenError, HalError, ReadingMissed,
+                        SettingError, first_line)
 
 # kind -> (module with the driver class, driver class name, config dataclass name)
 _BACKENDS: dict[str, tuple[str, str, str, str]] = {
@@ -40,6 +41,6 @@ def create_driver(kind: str, config: object, context: DriverContext) -> Driver:
 
 __all__ = [
     "DRIVER_KINDS", "Driver", "DriverConfigError", "DriverContext", "DriverIOError",
-    "DriverOpenError", "HalError", "clamp_voltage", "create_driver", "driver_class",
-    "driver_config_class",
+    "DriverOpenError", "HalError", "ReadingMissed", "SettingError", "clamp_voltage", "create_driver",
+    "driver_class", "driver_config_class", "first_line",
 ]

@@ -12,16 +12,9 @@ import logging
 import sys
 from typing import Optional, Sequence
 
-from hal import DriverConfigError, HalError
+from hal.errors import HalError, SettingError
 from rip_daemon import __version__
-from rip_daemon.errors import DEFAULT_SOCKET, ConfigError, DesignError
-
-EXIT_USAGE = 2
-EXIT_DRIVER = 3
-
-
-class UsageError(Exception):
-    """Bad command-line input; printed on one line, exit 2."""
+from rip_daemon.errors import DEFAULT_SOCKET, EXIT_DRIVER, EXIT_FAILURE, EXIT_USAGE, UsageError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -120,7 +113,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     configure_logging(logging.WARNING if quiet else logging.INFO)
     try:
         return _dispatch(args)
-    except (ConfigError, DesignError, DriverConfigError) as exc:
+    except SettingError as exc:  # ConfigError, DesignError, DriverConfigError
         print(f"config error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except HalError as exc:
@@ -134,7 +127,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 0
     except OSError as exc:  # e.g. the telemetry disk filled up; the motor is already at 0 V
         print(f"rip-daemon: {exc}", file=sys.stderr)
-        return 1
+        return EXIT_FAILURE
 
 
 def load_config(path: str):
@@ -197,10 +190,10 @@ def _talk(args: argparse.Namespace) -> int:
         reply = request(args.socket, {"cmd": args.command})
     except ControlSocketError as exc:
         print(f"rip-daemon: {exc}", file=sys.stderr)
-        return 1
+        return EXIT_FAILURE
     if not reply.get("ok"):
         print(f"rip-daemon: the daemon refused: {reply.get('error')}", file=sys.stderr)
-        return 1
+        return EXIT_FAILURE
     if args.command == "stop":
         print("stop requested")
         return 0

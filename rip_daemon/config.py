@@ -15,6 +15,7 @@ import numpy as np
 import yaml
 
 from hal import DRIVER_KINDS, driver_config_class
+from hal.errors import first_line
 from furuta import FurutaParameters
 from rip_daemon.errors import DEFAULT_SOCKET
 from rip_daemon.control.reference import Step
@@ -156,11 +157,11 @@ def parse_config(text: str, source: str = "<memory>") -> Config:
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        problem = getattr(exc, "problem", None) or first_line(exc)
         raise ConfigError("yaml", f"{problem}{where}") from None
     except (ValueError, RecursionError, IndexError, KeyError, AttributeError, TypeError, OverflowError) as exc:
         # PyYAML's constructors raise these for e.g. `!!int ""`, `!!bool abc`, huge or deep documents
-        raise ConfigError("yaml", f"cannot be read ({type(exc).__name__}: {str(exc).splitlines()[0][:80] if str(exc) else 'bad value'})") from None
+        raise ConfigError("yaml", f"cannot be read ({type(exc).__name__}: {first_line(exc, 80) if str(exc).strip() else 'bad value'})") from None
     return config_from_data(data, source)
 
 

@@ -1,19 +1,31 @@
-"""Errors that the CLI maps to exit codes, in a module light enough for `stop` and `status`."""
+"""Errors and exit codes the CLI maps failures to, in a module light enough for `stop` and `status`.
+
+Exit codes: 0 success; 1 `stop`/`status` found no daemon, or telemetry could not be written;
+2 bad usage or bad config; 3 the driver could not be opened or failed; 4 `start` ended on a
+latched safety fault. A latched fault's exit code comes from its kind (rip_daemon.safety.faults).
+"""
 
 from __future__ import annotations
 
+from hal.errors import SettingError
 from rip_daemon.schema import ConfigError
 
 DEFAULT_SOCKET = "/run/rip-daemon/control.sock"
 
+EXIT_OK = 0
+EXIT_FAILURE = 1      # the command could not do its job: no daemon answered, telemetry unwritable
+EXIT_USAGE = 2
+EXIT_DRIVER = 3
+EXIT_FAULT = 4
 
-class DesignError(ValueError):
+
+class UsageError(Exception):
+    """Bad command-line input (or an unreadable input file); printed on one line, exit 2."""
+
+
+class DesignError(SettingError):
     """The requested design cannot be built or would not be stable; `path` names the key."""
 
-    def __init__(self, path: str, message: str) -> None:
-        super().__init__(f"{path}: {message}")
-        self.path = path
-        self.message = message
 
-
-__all__ = ["ConfigError", "DesignError", "DEFAULT_SOCKET"]
+__all__ = ["ConfigError", "DesignError", "DEFAULT_SOCKET", "EXIT_DRIVER", "EXIT_FAULT", "EXIT_FAILURE",
+           "EXIT_OK", "EXIT_USAGE", "SettingError", "UsageError"]

@@ -13,16 +13,13 @@ import types
 import typing
 from typing import Any, Literal, Union
 
+from hal.errors import SettingError
+
 MAX_LIST_LENGTH = 1000
 
 
-class ConfigError(ValueError):
+class ConfigError(SettingError):
     """A config value is wrong; `path` is the dotted key path, `message` what is wrong."""
-
-    def __init__(self, path: str, message: str) -> None:
-        super().__init__(f"{path}: {message}")
-        self.path = path
-        self.message = message
 
 
 def _describe(value: Any) -> str:

@@ -21,7 +21,7 @@ from contextlib import contextmanager
 from typing import Any, Iterator, Optional
 
 from hal.base import Driver, DriverContext, wrap_angle
-from hal.errors import DriverConfigError, DriverIOError, DriverOpenError
+from hal.errors import DriverConfigError, DriverIOError, DriverOpenError, first_line
 from hal.qnet.config import QnetConfig
 
 try:  # the registry imports this module only for kind "qnet"; a missing package is an open error
@@ -44,12 +44,6 @@ _NO_RUNTIME = ("the NI-DAQmx runtime is not installed on this machine (nidaqmx f
                "driver); install NI-DAQmx, or set driver.qnet.grpc to reach an NI gRPC Device Server "
                "on the host the ELVIS II is plugged into")
 _ROLES = ("arm", "pendulum", "motor", "enable")
-
-
-def _first_line(exc: BaseException) -> str:
-    """The first line of an error's text (DAQmx messages run over many lines)."""
-    text = str(exc).strip()
-    return text.splitlines()[0].rstrip(". ") if text else type(exc).__name__
 
 
 class QnetDriver(Driver):
@@ -251,7 +245,7 @@ class QnetDriver(Driver):
                     DigitalSingleChannelWriter(stale.out_stream, auto_start=True).write_one_sample_one_line(
                         False, timeout=self._io_timeout)
             except NidaqmxError as exc:
-                log.warning("qnet: could not zero the stale task %r: %s", name, _first_line(exc))
+                log.warning("qnet: could not zero the stale task %r: %s", name, first_line(exc))
             with self._open_errors(f"clear the stale task {name!r} on the server"):
                 stale.close()
 
@@ -281,7 +275,7 @@ class QnetDriver(Driver):
         except DaqNotFoundError:
             raise DriverOpenError(f"qnet driver: {_NO_RUNTIME}") from None
         except DaqNotSupportedError as exc:
-            raise DriverOpenError(f"qnet driver: NI-DAQmx does not support this platform ({_first_line(exc)}); "
+            raise DriverOpenError(f"qnet driver: NI-DAQmx does not support this platform ({first_line(exc)}); "
                                   "set driver.qnet.grpc to use a DAQ host that it does support") from None
         except ImportError as exc:
             raise DriverOpenError(f"qnet driver: nidaqmx's gRPC support is not installed ({exc}); "
@@ -289,12 +283,12 @@ class QnetDriver(Driver):
         except RpcError as exc:
             raise DriverOpenError(f"qnet driver: could not {doing}: the NI gRPC Device Server at "
                                   f"{self._config.grpc.address} answered {exc.rpc_code.name}: "
-                                  f"{_first_line(exc.description)}") from None
+                                  f"{first_line(exc.description)}") from None
         except DaqError as exc:
             raise DriverOpenError(f"qnet driver: could not {doing} {self._where()}: DAQmx error "
-                                  f"{exc.error_code}: {_first_line(exc)}") from None
+                                  f"{exc.error_code}: {first_line(exc)}") from None
         except NidaqmxError as exc:
-            raise DriverOpenError(f"qnet driver: could not {doing}: {_first_line(exc)}") from None
+            raise DriverOpenError(f"qnet driver: could not {doing}: {first_line(exc)}") from None
 
     # ----- running and closing ---------------------------------------------------------
     def _io_error(self, doing: str, exc: BaseException) -> DriverIOError:
@@ -304,11 +298,11 @@ class QnetDriver(Driver):
             self._link_lost = self._link_lost or exc.rpc_code in LINK_LOST_CODES
             return DriverIOError(f"qnet driver: {doing} failed: the NI gRPC Device Server at "
                                  f"{self._config.grpc.address} answered {exc.rpc_code.name} "
-                                 f"({_first_line(exc.description)})")
+                                 f"({first_line(exc.description)})")
         if isinstance(exc, DaqError):
             return DriverIOError(f"qnet driver: {doing} failed: DAQmx error {exc.error_code}: "
-                                 f"{_first_line(exc)}")
-        return DriverIOError(f"qnet driver: {doing} failed: {_first_line(exc)}")
+                                 f"{first_line(exc)}")
+        return DriverIOError(f"qnet driver: {doing} failed: {first_line(exc)}")
 
     def _disable_amplifier(self) -> bool:
         """Drive the enable line low (best effort); True when there is none or it took."""
@@ -318,7 +312,7 @@ class QnetDriver(Driver):
             self._enable_writer.write_one_sample_one_line(False, timeout=self._io_timeout)
         except NidaqmxError as exc:
             if not self._disable_failed:  # the loop retries every tick: say it once
-                log.warning("qnet: could not drive the enable line low: %s", _first_line(exc))
+                log.warning("qnet: could not drive the enable line low: %s", first_line(exc))
             self._disable_failed = True
             return False
         self._enabled = False
@@ -334,7 +328,7 @@ class QnetDriver(Driver):
             try:
                 task.close()
             except NidaqmxError as exc:
-                problems.append(f"task {self._task_names[role]!r} not cleared ({_first_line(exc)})")
+                problems.append(f"task {self._task_names[role]!r} not cleared ({first_line(exc)})")
         self._arm_reader = self._pendulum_reader = self._ao_writer = self._enable_writer = None
         self._enabled = self._disable_failed = False
         if self._raw_channel is not None:

@@ -7,6 +7,8 @@ import math
 from pathlib import Path
 from typing import Optional
 
+from rip_daemon.errors import UsageError
+
 
 def read_telemetry(path: str | Path) -> dict[str, list]:
     """Columns of a telemetry CSV as lists (floats, and text for `state`)."""
@@ -29,12 +31,10 @@ def plot_run(csv_path: str, output: Optional[str] = None) -> str:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
-        from rip_daemon.cli import UsageError
         raise UsageError("plot needs matplotlib: pip install 'rip-daemon[plot]'") from None
     try:
         data = read_telemetry(csv_path)
     except (OSError, ValueError, KeyError) as exc:
-        from rip_daemon.cli import UsageError
         raise UsageError(f"cannot read telemetry {csv_path}: {exc}") from None
     out = output or str(Path(csv_path).with_suffix(".png"))
     t = data["t"]

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from typing import Callable, Literal, Optional, Sequence
 
 from hal import DriverContext, create_driver
+from hal.errors import first_line
 from hal.sim.config import SimConfig
 from rip_daemon.run.clock import Clock
 from rip_daemon.config import Config, DriverConfig
@@ -43,7 +44,7 @@ def design_from_config(config: Config) -> Design:
         raise
     except (np.linalg.LinAlgError, ValueError, ZeroDivisionError, OverflowError) as exc:
         raise DesignError("controller", f"the design failed numerically ({type(exc).__name__}: "
-                                        f"{str(exc).splitlines()[0][:80] if str(exc) else 'no detail'})") from None
+                                        f"{first_line(exc, 80) if str(exc).strip() else 'no detail'})") from None
 
 
 def _build(config: Config, a, b, ctl) -> Design:
