@@ -1,42 +1,27 @@
-"""The control socket: newline-delimited JSON over a UNIX stream socket, served from the loop.
-
-The server owns no thread: the control loop calls `ControlServer.poll(loop)` once per tick and
-every poll does bounded, non-blocking work (one poll(2) with a zero timeout when nobody is
-connected). Each request is one line holding a JSON object with a "cmd" key; each reply is one
-line holding {"ok": true, ...} or {"ok": false, "error": "..."}:
-
-    {"cmd": "status"}  ->  {"ok": true, "status": {...}}
-    {"cmd": "stop"}    ->  {"ok": true}            (the loop is asked to stop)
-
-Every resource a client can consume is bounded: simultaneous clients, accepts, bytes read and
-requests handled per tick, request length, unread reply bytes, and idle time. A client that
-exceeds a bound gets an error reply where one can still be sent, and is dropped; the server
-keeps serving everyone else. `request()` is the client side, used by `rip-daemon stop/status`.
-"""
+"""The daemon's end of the control socket: polled once per loop tick (no thread), each poll doing
+bounded non-blocking work, every resource a client can consume capped by ServerLimits."""
 
 from __future__ import annotations
 
 import errno
 import json
-import math
 import os
 import select
 import socket
-import stat
 import time
 from dataclasses import dataclass
 from typing import Any, Callable, Optional
 
 import structlog
 
+from hal.errors import first_line
+from rip_daemon.service.control_socket.errors import AlreadyRunningError, SocketPathError, os_reason
+from rip_daemon.service.control_socket.stale import _already_running, _remove_stale_socket
+from rip_daemon.service.control_socket.wire import (COMMANDS, MAX_REQUEST_BYTES, STOP_REASON,
+                                                    JsonObject, encode, error_reply)
+
 SOCKET_MODE = 0o660
 DIR_MODE = 0o750
-MAX_REQUEST_BYTES = 4096
-MAX_REPLY_BYTES = 1 << 20          # what the client accepts before calling the reply broken
-STOP_REASON = "stop requested over the control socket"
-COMMANDS = ("status", "stop")
-
-JsonObject = dict[str, Any]
 
 _POLLIN = select.POLLIN
 _POLLBAD = select.POLLERR | select.POLLNVAL
@@ -45,28 +30,6 @@ _SEND_FLAGS = getattr(socket, "MSG_NOSIGNAL", 0)
 _log = structlog.get_logger(__name__)
 
 
-# ----- errors --------------------------------------------------------------------------
-class ControlSocketError(Exception):
-    """Base of every error raised here; its message is one line fit for stderr."""
-
-
-class AlreadyRunningError(ControlSocketError):
-    """A live daemon already listens on the socket path, so this one must not start."""
-
-
-class SocketPathError(ControlSocketError):
-    """The socket path cannot be used (not a socket, no permission, too long, ...)."""
-
-
-class ClientError(ControlSocketError, ConnectionError):
-    """A request could not be completed: no answer, a broken reply, no permission."""
-
-
-class NotRunningError(ClientError):
-    """No daemon listens on the socket path (missing file, or a stale one from a crash)."""
-
-
-# ----- server --------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ServerLimits:
     """The bounds that keep one poll short whatever the clients do."""
@@ -132,7 +95,7 @@ class ControlServer:
             os.makedirs(parent, mode=DIR_MODE, exist_ok=True)
         except OSError as exc:
             raise SocketPathError(f"cannot create the directory {parent} for the control socket: "
-                                  f"{_reason(exc)}") from None
+                                  f"{os_reason(exc)}") from None
         _remove_stale_socket(self.path)
         self._listener = self._bind()
         self._poller = select.poll()
@@ -148,7 +111,7 @@ class ControlServer:
             sock.close()
             if exc.errno == errno.EADDRINUSE:
                 raise AlreadyRunningError(_already_running(self.path)) from None
-            raise SocketPathError(f"cannot create the control socket {self.path}: {_reason(exc)}") from None
+            raise SocketPathError(f"cannot create the control socket {self.path}: {os_reason(exc)}") from None
         try:
             os.chmod(self.path, SOCKET_MODE)        # the umask may have removed group bits
             st = os.stat(self.path)
@@ -157,7 +120,7 @@ class ControlServer:
             sock.setblocking(False)
         except OSError as exc:
             sock.close()
-            raise SocketPathError(f"cannot set up the control socket {self.path}: {_reason(exc)}") from None
+            raise SocketPathError(f"cannot set up the control socket {self.path}: {os_reason(exc)}") from None
         return sock
 
     def close(self) -> None:
@@ -227,12 +190,12 @@ class ControlServer:
             except BlockingIOError:
                 return
             except OSError as exc:  # EMFILE, ENFILE, ENOBUFS: try again next tick
-                self._log_once("accept", "control socket accept failed", error=_reason(exc))
+                self._log_once("accept", "control socket accept failed", error=os_reason(exc))
                 return
             sock.setblocking(False)
             if len(self._clients) >= self.limits.max_clients:
                 self.counters["refused"] += 1
-                _send_now(sock, _encode(_error(f"too many clients (limit {self.limits.max_clients})")))
+                _send_now(sock, encode(error_reply(f"too many clients (limit {self.limits.max_clients})")))
                 sock.close()
                 continue
             client = _Client(sock, now)
@@ -322,40 +285,40 @@ class ControlServer:
         reply = self._dispatch(text)
         if not reply.get("ok"):
             self.counters["errors"] += 1
-        self._queue(client, _encode(reply))
+        self._queue(client, encode(reply))
 
     def _dispatch(self, text: bytes) -> JsonObject:
         """The reply to one request, as a dict; never raises."""
         try:
             request = json.loads(text)
         except (ValueError, RecursionError) as exc:
-            return _error(f"malformed JSON: {_first_line(exc)}")
+            return error_reply(f"malformed JSON: {first_line(exc)}")
         if not isinstance(request, dict):
-            return _error('a request must be a JSON object such as {"cmd": "status"}')
+            return error_reply('a request must be a JSON object such as {"cmd": "status"}')
         cmd = request.get("cmd")
         if not isinstance(cmd, str):
-            return _error('missing "cmd": expected {"cmd": "status"} or {"cmd": "stop"}')
+            return error_reply('missing "cmd": expected {"cmd": "status"} or {"cmd": "stop"}')
         if cmd == "status":
             return self._do_status()
         if cmd == "stop":
             return self._do_stop()
-        return _error(f"unknown command {cmd[:64]!r}; known commands: {', '.join(COMMANDS)}")
+        return error_reply(f"unknown command {cmd[:64]!r}; known commands: {', '.join(COMMANDS)}")
 
     def _do_status(self) -> JsonObject:
         """{"ok": true, "status": status()}, or an error reply if status() fails."""
         try:
             return {"ok": True, "status": self._status()}
         except Exception as exc:  # a bug in status() must not reach the loop
-            self._log_once("status", "status() failed", error=_first_line(exc))
-            return _error(f"status failed: {type(exc).__name__}: {_first_line(exc)}")
+            self._log_once("status", "status() failed", error=first_line(exc))
+            return error_reply(f"status failed: {type(exc).__name__}: {first_line(exc)}")
 
     def _do_stop(self) -> JsonObject:
         """Ask the loop to stop, then acknowledge."""
         try:
             self._stop(STOP_REASON)
         except Exception as exc:
-            self._log_once("stop", "stop() failed", error=_first_line(exc))
-            return _error(f"stop failed: {type(exc).__name__}: {_first_line(exc)}")
+            self._log_once("stop", "stop() failed", error=first_line(exc))
+            return error_reply(f"stop failed: {type(exc).__name__}: {first_line(exc)}")
         return {"ok": True}
 
     def _queue(self, client: _Client, data: bytes) -> None:
@@ -374,7 +337,7 @@ class ControlServer:
         client.last_active = self._now()  # a fresh idle window to deliver the reply
         self.counters["errors"] += 1
         if len(client.outbuf) < self.limits.max_output_bytes:
-            client.outbuf += _encode(_error(message))
+            client.outbuf += encode(error_reply(message))
         self._flush(client)
 
     def _flush(self, client: _Client) -> None:
@@ -427,156 +390,9 @@ class ControlServer:
         _log.warning(event, socket=self.path, **fields)
 
 
-def _remove_stale_socket(path: str) -> None:
-    """Unlink `path` if it is a socket nobody listens on; refuse a live or foreign file."""
-    try:
-        st = os.lstat(path)
-    except FileNotFoundError:
-        return
-    except OSError as exc:
-        raise SocketPathError(f"cannot check the control socket {path}: {_reason(exc)}") from None
-    if not stat.S_ISSOCK(st.st_mode):
-        raise SocketPathError(f"{path} exists and is not a socket; not replacing it "
-                              f"(remove it or choose another control.socket path)")
-    probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-    probe.settimeout(1.0)
-    try:
-        probe.connect(path)
-    except ConnectionRefusedError:
-        pass  # stale: the process that bound it is gone
-    except FileNotFoundError:
-        return
-    except (BlockingIOError, socket.timeout):
-        raise AlreadyRunningError(_already_running(path)) from None  # alive, backlog full
-    except OSError as exc:
-        raise SocketPathError(f"cannot check the control socket {path}: {_reason(exc)}") from None
-    else:
-        raise AlreadyRunningError(_already_running(path))
-    finally:
-        probe.close()
-    try:
-        os.unlink(path)
-    except FileNotFoundError:
-        pass
-    _log.info("replaced a stale control socket", socket=path)
-
-
-def _already_running(path: str) -> str:
-    return f"another rip-daemon is already running on {path}"
-
-
 def _send_now(sock: socket.socket, data: bytes) -> None:
     """One non-blocking send attempt, ignoring every failure (used for refusals)."""
     try:
         sock.send(data, _SEND_FLAGS)
     except OSError:
         pass
-
-
-# ----- encoding ------------------------------------------------------------------------
-def _error(message: str) -> JsonObject:
-    return {"ok": False, "error": message}
-
-
-def _encode(reply: JsonObject) -> bytes:
-    """One reply line: strict JSON (NaN and infinities become null), newline-terminated."""
-    try:
-        text = json.dumps(reply, allow_nan=False, default=_json_default, separators=(",", ":"))
-    except ValueError:
-        text = json.dumps(_finite(reply), allow_nan=False, default=_json_default, separators=(",", ":"))
-    return text.encode() + b"\n"
-
-
-def _finite(value: Any) -> Any:
-    """A copy of value with every non-finite float replaced by None."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    return value
-
-
-def _json_default(value: Any) -> Any:
-    """numpy scalars and arrays as plain numbers and lists; anything else as its str()."""
-    for method in ("tolist", "item"):
-        convert = getattr(value, method, None)
-        if callable(convert):
-            return _finite(convert())
-    return str(value)
-
-
-def _first_line(exc: BaseException) -> str:
-    return str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
-
-
-def _reason(exc: OSError) -> str:
-    return exc.strerror or str(exc)
-
-
-# ----- client --------------------------------------------------------------------------
-def request(path: str, command: JsonObject, timeout_s: float = 2.0) -> JsonObject:
-    """Send one command to the daemon on `path` and return its reply (the parsed JSON object).
-
-    Raises NotRunningError when nothing listens there, ClientError for any other failure.
-    """
-    payload = json.dumps(command, separators=(",", ":")).encode() + b"\n"
-    if len(payload) > MAX_REQUEST_BYTES + 1:
-        raise ClientError(f"request too long (limit {MAX_REQUEST_BYTES} bytes)")
-    deadline = time.monotonic() + timeout_s
-    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
-        sock.settimeout(timeout_s)
-        _connect(sock, path, timeout_s)
-        try:
-            sock.sendall(payload)
-            line = _read_reply(sock, path, deadline, timeout_s)
-        except socket.timeout:
-            raise ClientError(f"rip-daemon on {path} did not answer within {timeout_s:g} s") from None
-        except OSError as exc:
-            raise ClientError(f"rip-daemon on {path} closed the connection: {_reason(exc)}") from None
-    return _parse_reply(line, path)
-
-
-def _connect(sock: socket.socket, path: str, timeout_s: float) -> None:
-    """Connect, turning each failure into a one-line ClientError."""
-    try:
-        sock.connect(path)
-    except FileNotFoundError:
-        raise NotRunningError(f"no rip-daemon is running: {path} does not exist") from None
-    except ConnectionRefusedError:
-        raise NotRunningError(f"no rip-daemon is listening on {path}") from None
-    except PermissionError:
-        raise ClientError(f"permission denied on {path} (is this user in the rip-daemon group?)") from None
-    except (socket.timeout, BlockingIOError):
-        raise ClientError(f"rip-daemon on {path} did not accept the connection within {timeout_s:g} s") from None
-    except OSError as exc:
-        raise ClientError(f"cannot connect to {path}: {_reason(exc)}") from None
-
-
-def _read_reply(sock: socket.socket, path: str, deadline: float, timeout_s: float) -> bytes:
-    """Read up to the first newline, within the deadline and MAX_REPLY_BYTES."""
-    buf = bytearray()
-    while b"\n" not in buf:
-        remaining = deadline - time.monotonic()
-        if remaining <= 0:
-            raise socket.timeout()
-        sock.settimeout(remaining)
-        chunk = sock.recv(65536)
-        if not chunk:
-            raise ClientError(f"rip-daemon on {path} closed the connection without a reply")
-        buf += chunk
-        if len(buf) > MAX_REPLY_BYTES:
-            raise ClientError(f"rip-daemon on {path} sent a reply longer than {MAX_REPLY_BYTES} bytes")
-    return bytes(buf[:buf.index(b"\n")])
-
-
-def _parse_reply(line: bytes, path: str) -> JsonObject:
-    """The reply object, or a ClientError when it is not one."""
-    try:
-        reply = json.loads(line)
-    except (ValueError, RecursionError):
-        raise ClientError(f"rip-daemon on {path} sent a malformed reply") from None
-    if not isinstance(reply, dict):
-        raise ClientError(f"rip-daemon on {path} sent a reply that is not a JSON object")
-    return reply
