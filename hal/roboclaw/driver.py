@@ -1,70 +1,40 @@
-"""The RoboClaw driver: one motor on M1, the arm encoder on EN1 and the pendulum encoder on EN2.
+"""The RoboClaw driver: one motor on M1, the arm encoder on EN1, the pendulum encoder on EN2.
 
-Per tick the driver reads both encoders with command 78 and writes a signed duty with command
-32, each inside a wall-clock budget carved out of the loop period (the link is real even when
-the loop runs on a virtual clock). A bad CRC or a short reply is retried while the budget has
-room for another exchange; a tick that still fails keeps the last good reading (or the last
-acknowledged duty) and is counted. `max_failed_ticks` failed reads, or failed writes, in a row
-end the link: 0 V is attempted, the port is closed and DriverIOError names the reason. A port
-that raises (unplugged, powered off) ends the link at once, the same way. A duty of 0 is
-never taken for granted while the motor may be running: it may use a whole period for retries
-and raises when the device does not acknowledge it, so `safe_off` reports the truth; a lost
-ack for a 0 that follows a confirmed 0 is only counted. The device's own serial timeout
-(command 14, armed at open) stops the motor when the host goes quiet.
-
-pyserial is imported here, never when `hal` is imported (lazy registry).
+Open checks the device (version, serial timeout, supply) and zeroes the encoders; a tick turns
+counts (command 78) into angles and volts into a duty (command 32) over `hal.roboclaw.link`.
+A read that fails in a tick raises ReadingMissed with the last good reading in `held`, so a
+missed sample is never passed off as fresh; `max_failed_ticks` failed ticks in a row end the
+link (0 V attempted, port closed, DriverIOError naming the reason).
 """
 
 from __future__ import annotations
 
-import errno
 import logging
-import select
-import termios
-import time
-from dataclasses import dataclass
-from typing import Callable, NoReturn, Optional, TypeVar
-
-import serial
+from typing import Generic, Optional, TypeVar
 
 from hal.base import Driver, DriverContext
-from hal.errors import DriverConfigError, DriverIOError, DriverOpenError
+from hal.errors import DriverOpenError, ReadingMissed
 from hal.roboclaw import protocol as p
 from hal.roboclaw.config import RoboclawConfig
+from hal.roboclaw.link import ACK_BYTES, ENCODERS_REPLY_BYTES, LinkStats, MissedTick, RoboclawLink, expect_ack
 
 log = logging.getLogger("hal.roboclaw")
 
-OPEN_ATTEMPTS = 3              # tries per command while opening (not real-time)
-OPEN_REPLY_TIMEOUT_S = 0.05    # per try while opening
-PACKET_RESET_S = 0.012         # the device drops a partial packet after 10 ms without bytes
-ATTEMPT_MARGIN_S = 0.0002      # beyond the wire time, what one more exchange needs to be worth trying
-ZERO_TRIES = 2                 # a 0 V write splits its budget (a whole period) into this many tries
 MIN_SUPPLY_V = 2.0             # below this the motor supply is off (USB alone powers the logic)
-ENCODERS_REPLY_BYTES = 8 + 2
-ACK_BYTES = 1
-DUTY_PACKET_BYTES = 6
 
 T = TypeVar("T")
 
 
-class _PortLost(Exception):
-    """The serial port raised: the device is gone (internal; becomes a HAL error)."""
+class _FromLink(Generic[T]):
+    """A read-only driver attribute that is the link's attribute of the same name, never a copy."""
 
+    def __set_name__(self, owner: type, name: str) -> None:
+        self._name = name
 
-@dataclass
-class LinkStats:
-    """Counters of the serial link since open, for status, tests and the I/O benchmark."""
-
-    reads: int = 0            # encoder reads asked for (ticks)
-    writes: int = 0           # duty writes asked for
-    retries: int = 0          # extra exchanges inside a tick
-    crc_errors: int = 0       # replies that failed the CRC
-    incomplete: int = 0       # exchanges that ended with no reply, a short one or a bad ack
-    failed_reads: int = 0     # ticks that kept the previous reading
-    failed_writes: int = 0    # ticks whose duty the device did not confirm
-    stale_acks: int = 0       # late write acknowledgements found in front of an encoder reply
-    bytes_out: int = 0
-    bytes_in: int = 0
+    def __get__(self, driver: Optional["RoboclawDriver"], owner: Optional[type] = None) -> T:
+        if driver is None:
+            return self  # type: ignore[return-value]  # looked up on the class: the descriptor itself
+        return getattr(driver._link, self._name)
 
 
 class RoboclawDriver(Driver):
@@ -75,52 +45,26 @@ class RoboclawDriver(Driver):
     def __init__(self, config: RoboclawConfig, context: DriverContext) -> None:
         super().__init__(context)
         self._config = config
-        self._address = config.address
-        period = context.period_s
-        self._read_budget_s = config.read_budget * period
-        self._write_budget_s = config.write_budget * period
-        self._zero_budget_s = max(period, self._write_budget_s)  # confirming 0 V is worth a period
-        byte_s = 10.0 / config.baudrate                          # 8N1: 10 bits a byte
-        self._read_attempt_s = (2 + ENCODERS_REPLY_BYTES) * byte_s + ATTEMPT_MARGIN_S
-        self._write_attempt_s = (DUTY_PACKET_BYTES + ACK_BYTES) * byte_s + ATTEMPT_MARGIN_S
-        self._encoders_request = p.read_request(config.address, p.CMD_READ_ENCODERS)
-        self._port: Optional[serial.Serial] = None
-        self._lost: Optional[str] = None
+        self._link = RoboclawLink(config, context.period_s)
         self._supply = 0.0
         self._arm_offset = 0
         self._pendulum_offset = 0
         self._last_reading = (0.0, 0.0)
-        self._failed_reads = 0
-        self._failed_writes = 0
-        self.stats = LinkStats()
         self.version: Optional[str] = None
         self.supply_voltage: Optional[float] = None
-        self.low_latency = False
         self.serial_timeout_units = p.timeout_units(config.timeout_ms)
-        self.duty = 0                      # the last duty the device acknowledged
-        self._duty_unconfirmed = False     # a nonzero duty was sent since, without an ack
-        self._ack_pending = False          # the last write's 0xFF had not arrived when its try ended
-        self.zero_attempts = 0             # 0 V attempts made while giving the link up
-        self.zero_acknowledged: Optional[bool] = None
         self.messages: tuple[str, ...] = ()   # what open found (version, supply, timeout), to log
         self.warnings: tuple[str, ...] = ()   # the subset a person should act on
 
     # ----- driver hooks ----------------------------------------------------------------
     def _open(self) -> None:
-        cfg = self._config
-        self._lost = None
-        self._failed_reads = self._failed_writes = 0
-        self.stats = LinkStats()
-        self.zero_attempts, self.zero_acknowledged = 0, None
-        messages: list[str] = []
+        cfg, link = self._config, self._link
+        messages = [link.open()]
         warnings: list[str] = []
-        self._port = self._open_port()
         try:
-            self._set_low_latency(messages)
-            self._settle()
-            self.version = self._open_exchange(p.read_request(cfg.address, p.CMD_READ_VERSION), None,
-                                               lambda r: p.parse_version(cfg.address, r),
-                                               "the firmware version (command 21)")
+            self.version = link.open_exchange(p.read_request(cfg.address, p.CMD_READ_VERSION), None,
+                                              lambda r: p.parse_version(cfg.address, r),
+                                              "the firmware version (command 21)")
             messages.append(f"RoboClaw at address {cfg.address} on {cfg.port}: {self.version}")
             self._arm_serial_timeout(messages)
             self._check_supply(messages, warnings)
@@ -128,18 +72,12 @@ class RoboclawDriver(Driver):
                 warnings.append(f"driver.roboclaw.read_budget + write_budget = "
                                 f"{cfg.read_budget + cfg.write_budget:g} periods: a tick with retries can "
                                 f"take longer than the loop period (only sensible on a virtual clock)")
-            counts = self._open_exchange(self._encoders_request, ENCODERS_REPLY_BYTES,
-                                         lambda r: p.parse_encoders(cfg.address, r),
-                                         "the encoders (command 78)")
+            counts = link.open_exchange(p.read_request(cfg.address, p.CMD_READ_ENCODERS), ENCODERS_REPLY_BYTES,
+                                        lambda r: p.parse_encoders(cfg.address, r), "the encoders (command 78)")
             self._set_offsets(counts)
-            self._open_exchange(p.duty_packet(cfg.address, 0), ACK_BYTES, _expect_ack,
-                                "duty 0 on M1 (command 32)")
-            self.duty, self._duty_unconfirmed = 0, False
-        except _PortLost as exc:
-            self._close_port()
-            raise DriverOpenError(f"roboclaw driver: serial port {cfg.port} failed while opening ({exc}).") from None
+            link.zero_at_open()
         except BaseException:
-            self._close_port()
+            link.close()
             raise
         self.messages = tuple(messages)
         self.warnings = tuple(warnings)
@@ -149,143 +87,42 @@ class RoboclawDriver(Driver):
             log.warning("%s", text)
 
     def _read(self) -> tuple[float, float]:
-        port = self._require_port()
-        stats = self.stats
-        stats.reads += 1
-        deadline = time.monotonic() + self._read_budget_s
-        problems: dict[str, int] = {}
-        attempt = 0
-        while True:
-            if attempt:
-                stats.retries += 1
-            attempt += 1
-            try:
-                reply = self._exchange(port, self._encoders_request, ENCODERS_REPLY_BYTES, deadline)
-            except _PortLost as exc:
-                self._give_up(f"serial port {self._config.port} lost while reading the encoders ({exc}): "
-                              f"the RoboClaw was unplugged, powered off or reset")
-            if self._ack_pending and reply[:1] == bytes((p.ACK,)):
-                reply = self._after_stale_ack(port, reply, deadline)
-            try:
-                counts = p.parse_encoders(self._address, reply)
-            except p.ProtocolError as exc:
-                _tally(problems, self._note_problem(exc, reply))
-                if deadline - time.monotonic() >= self._read_attempt_s:
-                    continue
-                break
-            self._failed_reads = 0
-            self._last_reading = self._angles(counts)
-            return self._last_reading
-        self._failed_reads += 1
-        stats.failed_reads += 1
-        if self._failed_reads >= self._config.max_failed_ticks:
-            self._give_up(f"no valid encoder reply (command 78) from {self._config.port} in "
-                          f"{self._failed_reads} consecutive ticks (last tick: {_summary(problems)})")
-        return self._last_reading  # one missed sample: hold the last good one
+        try:
+            counts = self._link.read_encoders()
+        except MissedTick as missed:
+            raise ReadingMissed(f"roboclaw driver: no valid encoder reply this tick ({missed}); "
+                                f"holding the last good reading", self._last_reading) from None
+        self._last_reading = self._angles(counts)
+        return self._last_reading
 
     def _write(self, volts: float) -> None:
-        port = self._require_port()
-        cfg = self._config
-        self.stats.writes += 1
-        duty = p.volts_to_duty(cfg.motor_sign * volts, self._supply)
-        packet = p.duty_packet(self._address, duty)
-        budget = self._zero_budget_s if duty == 0 else self._write_budget_s
-        start = time.monotonic()
-        deadline = start + budget
-        # A lost ack would eat the whole budget in one try; 0 V gets ZERO_TRIES shorter tries.
-        tries = ZERO_TRIES if duty == 0 else 1
-        problems: dict[str, int] = {}
-        attempt = 0
-        while True:
-            if attempt:
-                self.stats.retries += 1
-            attempt += 1
-            try_deadline = min(deadline, start + budget * attempt / tries)
-            try:
-                reply = self._exchange(port, packet, ACK_BYTES, try_deadline)
-            except _PortLost as exc:
-                self._give_up(f"serial port {cfg.port} lost while writing the motor duty ({exc}): "
-                              f"the RoboClaw was unplugged, powered off or reset")
-            self._ack_pending = not reply  # a late acknowledgement may still arrive before the next reply
-            if reply == bytes((p.ACK,)):
-                self._failed_writes = 0
-                self.duty = duty
-                self._duty_unconfirmed = False
-                return
-            self.stats.incomplete += 1
-            _tally(problems, f"bad acknowledgement 0x{reply[0]:02X}" if reply else "no acknowledgement")
-            if deadline - time.monotonic() >= self._write_attempt_s:
-                continue
-            break
-        self._failed_writes += 1
-        self.stats.failed_writes += 1
-        if self._failed_writes >= cfg.max_failed_ticks:
-            self._give_up(f"motor duty (command 32) not acknowledged by {cfg.port} in {self._failed_writes} "
-                          f"consecutive ticks (last tick: {_summary(problems)})")
-        if duty != 0:
-            self._duty_unconfirmed = True  # the device may run it, or keep the previous duty
-        elif self.duty != 0 or self._duty_unconfirmed:
-            raise DriverIOError(f"roboclaw driver: 0 V (duty 0) not acknowledged within {budget * 1e3:.1f} ms "
-                                f"on {cfg.port} ({_summary(problems)}); the motor may still be driven")
-        # else: 0 V again, after a confirmed 0: the motor is off either way, the tick is counted.
+        self._link.write_duty(p.volts_to_duty(self._config.motor_sign * volts, self._supply))
 
     def _close(self) -> None:
-        self._close_port()
+        self._link.close()
 
-    # ----- what open found -------------------------------------------------------------
+    # ----- what open found and what the link saw ---------------------------------------
     @property
     def serial_timeout_ms(self) -> int:
         """The device's serial timeout as armed (command 14 counts in 100 ms)."""
         return self.serial_timeout_units * p.SERIAL_TIMEOUT_UNIT_MS
 
-    @property
-    def port_open(self) -> bool:
-        """True while the serial port is held (False after close or after the link was given up)."""
-        return self._port is not None
-
-    @property
-    def lost_reason(self) -> Optional[str]:
-        """Why the link was given up, if it was."""
-        return self._lost
+    # What the link saw, read straight from it (the link is the one place these live):
+    port_open: _FromLink[bool] = _FromLink()                  # False after close or a give-up
+    lost_reason: _FromLink[Optional[str]] = _FromLink()       # why the link was given up, if it was
+    stats: _FromLink[LinkStats] = _FromLink()                 # the link's counters since the last open
+    low_latency: _FromLink[bool] = _FromLink()                # ASYNC_LOW_LATENCY accepted at open
+    duty: _FromLink[int] = _FromLink()                        # the last duty the device acknowledged
+    zero_attempts: _FromLink[int] = _FromLink()               # 0 V attempts made while giving up
+    zero_acknowledged: _FromLink[Optional[bool]] = _FromLink()  # None until a give-up tried 0 V
 
     # ----- open helpers ----------------------------------------------------------------
-    def _open_port(self) -> serial.Serial:
-        """Open the port exclusively, non-blocking reads (deadlines are ours), bounded writes."""
-        cfg = self._config
-        try:
-            return serial.Serial(cfg.port, baudrate=cfg.baudrate, timeout=0,
-                                 write_timeout=self._context.period_s, exclusive=True)
-        except ValueError as exc:
-            raise DriverConfigError("driver.roboclaw.baudrate", f"not usable by the serial port ({exc})") from None
-        except serial.SerialException as exc:
-            raise DriverOpenError(_open_error_text(cfg.port, exc)) from None
-
-    def _set_low_latency(self, messages: list[str]) -> None:
-        """Ask the tty driver for ASYNC_LOW_LATENCY (FTDI: 1 ms latency timer); best effort."""
-        try:
-            self._port.set_low_latency_mode(True)  # type: ignore[union-attr]
-        except (ValueError, OSError, AttributeError) as exc:
-            self.low_latency = False
-            messages.append(f"low-latency mode not available on {self._config.port} ({exc}); harmless on "
-                            f"the RoboClaw's own USB port, see docs/hardware.md for FTDI adapters")
-        else:
-            self.low_latency = True
-            messages.append(f"low-latency mode (ASYNC_LOW_LATENCY) requested on {self._config.port}")
-
-    def _settle(self) -> None:
-        """Let the device drop any half-received packet, then forget whatever is in the input."""
-        time.sleep(PACKET_RESET_S)
-        try:
-            self._port.reset_input_buffer()  # type: ignore[union-attr]
-        except (serial.SerialException, OSError, termios.error) as exc:
-            raise _PortLost(_describe(exc)) from None
-
     def _arm_serial_timeout(self, messages: list[str]) -> None:
         """Command 14: the device stops the motor by itself when the host goes quiet."""
         cfg = self._config
         units = self.serial_timeout_units
-        self._open_exchange(p.serial_timeout_packet(cfg.address, units), ACK_BYTES, _expect_ack,
-                            "the serial timeout (command 14)")
+        self._link.open_exchange(p.serial_timeout_packet(cfg.address, units), ACK_BYTES, expect_ack,
+                                 "the serial timeout (command 14)")
         text = f"serial timeout armed: the RoboClaw stops the motor after {units * 100} ms without commands"
         if units * p.SERIAL_TIMEOUT_UNIT_MS != cfg.timeout_ms:
             text += f" (driver.roboclaw.timeout_ms {cfg.timeout_ms} rounded up to the device's 100 ms steps)"
@@ -297,9 +134,9 @@ class RoboclawDriver(Driver):
         if cfg.supply_voltage is not None:
             supply, source = float(cfg.supply_voltage), "driver.roboclaw.supply_voltage"
         else:
-            supply = self._open_exchange(p.read_request(cfg.address, p.CMD_READ_MAIN_BATTERY), 4,
-                                         lambda r: p.parse_battery(cfg.address, r),
-                                         "the main battery voltage (command 24)")
+            supply = self._link.open_exchange(p.read_request(cfg.address, p.CMD_READ_MAIN_BATTERY), 4,
+                                              lambda r: p.parse_battery(cfg.address, r),
+                                              "the main battery voltage (command 24)")
             source = "the main battery (command 24)"
             if supply < MIN_SUPPLY_V:
                 raise DriverOpenError(f"roboclaw driver: the main battery reads {supply:.1f} V on {cfg.port}: "
@@ -317,108 +154,7 @@ class RoboclawDriver(Driver):
         self._pendulum_offset = counts[1] if mode == "both" else 0
         self._last_reading = self._angles(counts)
 
-    def _open_exchange(self, request: bytes, reply_len: Optional[int], parse: Callable[[bytes], T],
-                       what: str) -> T:
-        """One command while opening, a few tries; a clear DriverOpenError when it never works."""
-        cfg = self._config
-        kinds: list[str] = []
-        for _ in range(OPEN_ATTEMPTS):
-            reply = self._exchange(self._port, request, reply_len,  # type: ignore[arg-type]
-                                   time.monotonic() + OPEN_REPLY_TIMEOUT_S)
-            try:
-                return parse(reply)
-            except p.ProtocolError as exc:
-                kinds.append(exc.kind if reply else "none")
-            time.sleep(PACKET_RESET_S)
-        where = f"address {cfg.address} on {cfg.port} at {cfg.baudrate} baud"
-        if all(k == "none" for k in kinds):
-            raise DriverOpenError(f"roboclaw driver: no reply to {what} from a RoboClaw at {where} (is it "
-                                  f"powered, in packet serial mode, with this address and baud rate?).")
-        if "crc" in kinds:
-            raise DriverOpenError(f"roboclaw driver: the replies to {what} from {where} fail the CRC check "
-                                  f"(wrong baud rate, electrical noise, or not a RoboClaw).")
-        raise DriverOpenError(f"roboclaw driver: incomplete or unexpected replies to {what} from {where}.")
-
-    # ----- per-tick helpers ------------------------------------------------------------
-    def _after_stale_ack(self, port: serial.Serial, reply: bytes, deadline: float) -> bytes:
-        """The encoder reply when the previous write's late 0xFF came in front of it.
-
-        Only tried after a write went unacknowledged: if the reply without its first byte
-        (plus the byte still in flight) passes the CRC, the 0xFF was that stale acknowledgement.
-        """
-        self._ack_pending = False
-        try:
-            p.parse_encoders(self._address, reply)
-            return reply  # it was data after all
-        except p.ProtocolError:
-            pass
-        shifted = reply[1:] + self._collect(port, 1, deadline)
-        try:
-            p.parse_encoders(self._address, shifted)
-        except p.ProtocolError:
-            return reply
-        self.stats.stale_acks += 1
-        return shifted
-
-    def _collect(self, port: serial.Serial, count: int, deadline: float) -> bytes:
-        """Up to `count` more bytes that arrive before `deadline`, sending nothing."""
-        buf = bytearray()
-        try:
-            while len(buf) < count:
-                left = deadline - time.monotonic()
-                if left <= 0.0 or not select.select([port.fileno()], [], [], left)[0]:
-                    break
-                buf += port.read(count - len(buf))
-        except (serial.SerialException, OSError, termios.error, ValueError) as exc:
-            raise _PortLost(_describe(exc)) from None
-        self.stats.bytes_in += len(buf)
-        return bytes(buf)
-
-    def _exchange(self, port: serial.Serial, request: bytes, reply_len: Optional[int],
-                  deadline: float) -> bytes:
-        """Send `request` and collect its reply until `deadline` (monotonic s); never blocks past it.
-
-        reply_len None: a version reply, complete at its terminator plus CRC.
-        """
-        stats = self.stats
-        try:
-            port.reset_input_buffer()   # a late reply from an earlier try must not pass for this one
-            try:
-                port.write(request)
-            except serial.SerialTimeoutException:
-                return b""              # output blocked: the device is not reading
-            stats.bytes_out += len(request)
-            buf = bytearray()
-            fd = port.fileno()
-            while True:
-                if reply_len is None:
-                    if p.version_reply_complete(buf) or len(buf) >= p.VERSION_MAX_BYTES + 2:
-                        break
-                    want = p.VERSION_MAX_BYTES + 2 - len(buf)
-                elif len(buf) >= reply_len:
-                    break
-                else:
-                    want = reply_len - len(buf)
-                left = deadline - time.monotonic()
-                if left <= 0.0:
-                    break
-                ready, _, _ = select.select([fd], [], [], left)
-                if not ready:
-                    break
-                buf += port.read(want)  # timeout=0: what is there, at most `want`
-            stats.bytes_in += len(buf)
-            return bytes(buf)
-        except (serial.SerialException, OSError, termios.error, ValueError) as exc:
-            raise _PortLost(_describe(exc)) from None
-
-    def _note_problem(self, exc: p.ProtocolError, reply: bytes) -> str:
-        """Count a bad encoder reply and name it for the fault text."""
-        if exc.kind == "crc":
-            self.stats.crc_errors += 1
-            return "bad CRC"
-        self.stats.incomplete += 1
-        return "no reply" if not reply else f"short reply ({len(reply)} of {ENCODERS_REPLY_BYTES} bytes)"
-
+    # ----- counts -> angles ------------------------------------------------------------
     def _angles(self, counts: tuple[int, int]) -> tuple[float, float]:
         """EN1/EN2 counts -> (alpha, beta) with the rig's signs, offsets and pendulum zero."""
         cfg = self._config
@@ -426,86 +162,6 @@ class RoboclawDriver(Driver):
         beta = p.pendulum_from_counts(counts[1] - self._pendulum_offset, cfg.counts_per_rev,
                                       cfg.pendulum_sign, cfg.pendulum_zero)
         return (alpha, beta)
-
-    def _require_port(self) -> serial.Serial:
-        """The open port, or DriverIOError (repeating why the link was given up) at once."""
-        if self._port is None:
-            raise DriverIOError(self._lost or f"roboclaw driver: serial port {self._config.port} is closed")
-        return self._port
-
-    def _give_up(self, reason: str) -> NoReturn:
-        """End the link: one 0 V attempt, close the port, raise DriverIOError naming `reason`."""
-        acknowledged = self._try_zero()
-        self._close_port()
-        outcome = "0 V sent and acknowledged" if acknowledged else "0 V attempted, not acknowledged"
-        message = f"roboclaw driver: {reason}; {outcome}; port closed"
-        self._lost = message
-        log.error("%s", message)
-        raise DriverIOError(message)
-
-    def _try_zero(self) -> bool:
-        """A single duty-0 packet, waiting up to a period for the ack; True when it came."""
-        self.zero_attempts += 1
-        port = self._port
-        ok = False
-        if port is not None:
-            try:
-                packet = p.duty_packet(self._address, 0)
-                ok = self._exchange(port, packet, ACK_BYTES,
-                                    time.monotonic() + self._zero_budget_s) == bytes((p.ACK,))
-            except _PortLost:
-                ok = False
-        self.zero_acknowledged = ok
-        if ok:
-            self.duty, self._duty_unconfirmed = 0, False
-        return ok
-
-    def _close_port(self) -> None:
-        """Release the port; never raises (a vanished device may refuse even the close)."""
-        port, self._port = self._port, None
-        if port is not None:
-            try:
-                port.close()
-            except (serial.SerialException, OSError):
-                pass
-
-
-def _tally(problems: dict[str, int], what: str) -> None:
-    problems[what] = problems.get(what, 0) + 1
-
-
-def _summary(problems: dict[str, int]) -> str:
-    """What went wrong in one tick's tries, e.g. "bad CRC x4, no reply" (first seen first)."""
-    return ", ".join(k if n == 1 else f"{k} x{n}" for k, n in problems.items()) or "no reply"
-
-
-def _describe(exc: BaseException) -> str:
-    """An exception as a short text; termios.error carries (errno, text) like OSError."""
-    if isinstance(exc, termios.error) and len(exc.args) == 2:
-        return f"[Errno {exc.args[0]}] {exc.args[1]}"
-    return str(exc) or type(exc).__name__
-
-
-def _expect_ack(reply: bytes) -> bool:
-    """Parse a write's reply: exactly the acknowledgement byte."""
-    if reply == bytes((p.ACK,)):
-        return True
-    raise p.ProtocolError("short" if not reply else "malformed",
-                          "no acknowledgement" if not reply else f"unexpected reply {reply.hex()}")
-
-
-def _open_error_text(port: str, exc: serial.SerialException) -> str:
-    """One sentence for a port that would not open, from pyserial's errno."""
-    code = getattr(exc, "errno", None)
-    if code in (errno.ENOENT, errno.ENODEV, errno.ENXIO):
-        return (f"roboclaw driver: serial port {port} does not exist (is the RoboClaw plugged in and powered? "
-                f"see docs/hardware.md for the udev rule).")
-    if code in (errno.EACCES, errno.EPERM):
-        return (f"roboclaw driver: permission denied on serial port {port} (add the user to the dialout "
-                f"group and log in again).")
-    if code in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EBUSY):
-        return f"roboclaw driver: serial port {port} is busy: another program holds it open exclusively."
-    return f"roboclaw driver: cannot open serial port {port} ({exc})."
 
 
 __all__ = ["LinkStats", "RoboclawDriver"]

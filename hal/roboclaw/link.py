@@ -1,0 +1,399 @@
+"""The serial link to a RoboClaw: the port, request/reply exchanges within deadlines, retries, counters.
+
+Each exchange ends by a wall-clock deadline (real even when the loop runs on a virtual clock). While
+the motor may run, a duty of 0 gets a whole period and raises unless acknowledged (safe_off is true).
+`max_failed_ticks` failed ticks in a row, or a port that raises, end the link: one 0 V attempt, the
+port closed, DriverIOError naming the reason. pyserial is imported here, never when `hal` is.
+"""
+
+from __future__ import annotations
+
+import errno
+import logging
+import select
+import termios
+import time
+from dataclasses import dataclass
+from typing import Callable, NoReturn, Optional, TypeVar
+
+import serial
+
+from hal.errors import DriverConfigError, DriverIOError, DriverOpenError
+from hal.roboclaw import protocol as p
+from hal.roboclaw.config import RoboclawConfig
+
+log = logging.getLogger("hal.roboclaw")
+
+OPEN_ATTEMPTS = 3              # tries per command while opening (not real-time)
+OPEN_REPLY_TIMEOUT_S = 0.05    # per try while opening
+PACKET_RESET_S = 0.012         # the device drops a partial packet after 10 ms without bytes
+ATTEMPT_MARGIN_S = 0.0002      # beyond the wire time, what one more exchange needs to be worth trying
+ZERO_TRIES = 2                 # a 0 V write splits its budget (a whole period) into this many tries
+ENCODERS_REPLY_BYTES = 8 + 2
+ACK_BYTES = 1
+DUTY_PACKET_BYTES = 6
+
+T = TypeVar("T")
+
+
+class _PortLost(Exception):
+    """The serial port raised: the device is gone (internal; becomes a HAL error)."""
+
+
+class MissedTick(Exception):
+    """This tick's encoder read failed but the link is still up; the text says what went wrong."""
+
+
+@dataclass
+class LinkStats:
+    """Counters of the serial link since open, for status, tests and the I/O benchmark."""
+
+    reads: int = 0            # encoder reads asked for (ticks)
+    writes: int = 0           # duty writes asked for
+    retries: int = 0          # extra exchanges inside a tick
+    crc_errors: int = 0       # replies that failed the CRC
+    incomplete: int = 0       # exchanges that ended with no reply, a short one or a bad ack
+    failed_reads: int = 0     # ticks with no valid encoder reply (a missed reading, or the give-up)
+    failed_writes: int = 0    # ticks whose duty the device did not confirm
+    stale_acks: int = 0       # late write acknowledgements found in front of an encoder reply
+    bytes_out: int = 0
+    bytes_in: int = 0
+
+
+class RoboclawLink:
+    """Packet-serial exchanges with one RoboClaw, each inside its share of the loop period."""
+
+    def __init__(self, config: RoboclawConfig, period_s: float) -> None:
+        self._config = config
+        self._address = config.address
+        self._period_s = period_s
+        self._read_budget_s = config.read_budget * period_s
+        self._write_budget_s = config.write_budget * period_s
+        self._zero_budget_s = max(period_s, self._write_budget_s)  # confirming 0 V is worth a period
+        byte_s = 10.0 / config.baudrate                              # 8N1: 10 bits a byte
+        self._read_attempt_s = (2 + ENCODERS_REPLY_BYTES) * byte_s + ATTEMPT_MARGIN_S
+        self._write_attempt_s = (DUTY_PACKET_BYTES + ACK_BYTES) * byte_s + ATTEMPT_MARGIN_S
+        self._encoders_request = p.read_request(config.address, p.CMD_READ_ENCODERS)
+        self._port: Optional[serial.Serial] = None
+        self._failed_reads = 0
+        self._failed_writes = 0
+        self.lost_reason: Optional[str] = None   # why the link was given up, if it was
+        self.stats = LinkStats()
+        self.low_latency = False
+        self.duty = 0                      # the last duty the device acknowledged
+        self.duty_unconfirmed = False      # a nonzero duty was sent since, without an ack
+        self._ack_pending = False          # the last write's 0xFF had not arrived when its try ended
+        self.zero_attempts = 0             # 0 V attempts made while giving the link up
+        self.zero_acknowledged: Optional[bool] = None
+
+    @property
+    def port_open(self) -> bool:
+        """True while the serial port is held (False after close or after the link was given up)."""
+        return self._port is not None
+
+    # ----- opening ---------------------------------------------------------------------
+    def open(self) -> str:
+        """Reset the counters, open the port and let the device settle; returns the low-latency note."""
+        self.lost_reason = None
+        self._failed_reads = self._failed_writes = 0
+        self.stats = LinkStats()
+        self.zero_attempts, self.zero_acknowledged = 0, None
+        self._port = self._open_port()
+        try:
+            note = self._set_low_latency()
+            self._settle()
+        except BaseException as exc:
+            self.close()
+            if isinstance(exc, _PortLost):
+                raise self._open_failed(exc) from None
+            raise
+        return note
+
+    def open_exchange(self, request: bytes, reply_len: Optional[int], parse: Callable[[bytes], T],
+                      what: str) -> T:
+        """One command while opening, a few tries; a clear DriverOpenError when it never works."""
+        cfg = self._config
+        kinds: list[str] = []
+        try:
+            for _ in range(OPEN_ATTEMPTS):
+                reply = self._exchange(self._require_port(), request, reply_len,
+                                       time.monotonic() + OPEN_REPLY_TIMEOUT_S)
+                try:
+                    return parse(reply)
+                except p.ProtocolError as exc:
+                    kinds.append(exc.kind if reply else "none")
+                time.sleep(PACKET_RESET_S)
+        except _PortLost as exc:
+            raise self._open_failed(exc) from None
+        where = f"address {cfg.address} on {cfg.port} at {cfg.baudrate} baud"
+        if all(k == "none" for k in kinds):
+            raise DriverOpenError(f"roboclaw driver: no reply to {what} from a RoboClaw at {where} (is it "
+                                  f"powered, in packet serial mode, with this address and baud rate?).")
+        if "crc" in kinds:
+            raise DriverOpenError(f"roboclaw driver: the replies to {what} from {where} fail the CRC check "
+                                  f"(wrong baud rate, electrical noise, or not a RoboClaw).")
+        raise DriverOpenError(f"roboclaw driver: incomplete or unexpected replies to {what} from {where}.")
+
+    def zero_at_open(self) -> None:
+        """Duty 0 on M1 while opening, acknowledged: the motor is known to be off."""
+        self.open_exchange(p.duty_packet(self._address, 0), ACK_BYTES, expect_ack, "duty 0 on M1 (command 32)")
+        self.duty, self.duty_unconfirmed = 0, False
+
+    def _open_port(self) -> serial.Serial:
+        """Open the port exclusively, non-blocking reads (deadlines are ours), bounded writes."""
+        cfg = self._config
+        try:
+            return serial.Serial(cfg.port, baudrate=cfg.baudrate, timeout=0,
+                                 write_timeout=self._period_s, exclusive=True)
+        except ValueError as exc:
+            raise DriverConfigError("driver.roboclaw.baudrate", f"not usable by the serial port ({exc})") from None
+        except serial.SerialException as exc:
+            raise DriverOpenError(_open_error_text(cfg.port, exc)) from None
+
+    def _set_low_latency(self) -> str:
+        """Ask the tty driver for ASYNC_LOW_LATENCY (FTDI: 1 ms latency timer); best effort."""
+        try:
+            self._port.set_low_latency_mode(True)  # type: ignore[union-attr]
+        except (ValueError, OSError, AttributeError) as exc:
+            self.low_latency = False
+            return (f"low-latency mode not available on {self._config.port} ({exc}); harmless on "
+                    f"the RoboClaw's own USB port, see docs/hardware.md for FTDI adapters")
+        self.low_latency = True
+        return f"low-latency mode (ASYNC_LOW_LATENCY) requested on {self._config.port}"
+
+    def _settle(self) -> None:
+        """Let the device drop any half-received packet, then forget whatever is in the input."""
+        time.sleep(PACKET_RESET_S)
+        try:
+            self._port.reset_input_buffer()  # type: ignore[union-attr]
+        except (serial.SerialException, OSError, termios.error) as exc:
+            raise _PortLost(_describe(exc)) from None
+
+    def _open_failed(self, exc: _PortLost) -> DriverOpenError:
+        """The port raised while opening: the device is not usable."""
+        return DriverOpenError(f"roboclaw driver: serial port {self._config.port} failed while opening ({exc}).")
+
+    # ----- per tick --------------------------------------------------------------------
+    def read_encoders(self) -> tuple[int, int]:
+        """EN1/EN2 counts (command 78) within the read budget, retried while another try fits.
+        A failed tick raises MissedTick; the `max_failed_ticks`-th in a row gives the link up."""
+        port = self._require_port()
+        stats = self.stats
+        stats.reads += 1
+        deadline = time.monotonic() + self._read_budget_s
+        problems: dict[str, int] = {}
+        attempt = 0
+        while True:
+            if attempt:
+                stats.retries += 1
+            attempt += 1
+            try:
+                reply = self._exchange(port, self._encoders_request, ENCODERS_REPLY_BYTES, deadline)
+            except _PortLost as exc:
+                self._give_up(f"serial port {self._config.port} lost while reading the encoders ({exc}): "
+                              f"the RoboClaw was unplugged, powered off or reset")
+            if self._ack_pending and reply[:1] == bytes((p.ACK,)):
+                reply = self._after_stale_ack(port, reply, deadline)
+            try:
+                counts = p.parse_encoders(self._address, reply)
+            except p.ProtocolError as exc:
+                _tally(problems, self._note_problem(exc, reply))
+                if deadline - time.monotonic() >= self._read_attempt_s:
+                    continue
+                break
+            self._failed_reads = 0
+            return counts
+        self._failed_reads += 1
+        stats.failed_reads += 1
+        if self._failed_reads >= self._config.max_failed_ticks:
+            self._give_up(f"no valid encoder reply (command 78) from {self._config.port} in "
+                          f"{self._failed_reads} consecutive ticks (last tick: {_summary(problems)})")
+        raise MissedTick(_summary(problems))
+
+    def write_duty(self, duty: int) -> None:
+        """Command 32 within the write budget; 0 V gets a period and raises when unconfirmed."""
+        port = self._require_port()
+        cfg = self._config
+        self.stats.writes += 1
+        packet = p.duty_packet(self._address, duty)
+        budget = self._zero_budget_s if duty == 0 else self._write_budget_s
+        start = time.monotonic()
+        deadline = start + budget
+        # A lost ack would eat the whole budget in one try; 0 V gets ZERO_TRIES shorter tries.
+        tries = ZERO_TRIES if duty == 0 else 1
+        problems: dict[str, int] = {}
+        attempt = 0
+        while True:
+            if attempt:
+                self.stats.retries += 1
+            attempt += 1
+            try_deadline = min(deadline, start + budget * attempt / tries)
+            try:
+                reply = self._exchange(port, packet, ACK_BYTES, try_deadline)
+            except _PortLost as exc:
+                self._give_up(f"serial port {cfg.port} lost while writing the motor duty ({exc}): "
+                              f"the RoboClaw was unplugged, powered off or reset")
+            self._ack_pending = not reply  # a late acknowledgement may still arrive before the next reply
+            if reply == bytes((p.ACK,)):
+                self._failed_writes = 0
+                self.duty = duty
+                self.duty_unconfirmed = False
+                return
+            self.stats.incomplete += 1
+            _tally(problems, f"bad acknowledgement 0x{reply[0]:02X}" if reply else "no acknowledgement")
+            if deadline - time.monotonic() >= self._write_attempt_s:
+                continue
+            break
+        self._failed_writes += 1
+        self.stats.failed_writes += 1
+        if self._failed_writes >= cfg.max_failed_ticks:
+            self._give_up(f"motor duty (command 32) not acknowledged by {cfg.port} in {self._failed_writes} "
+                          f"consecutive ticks (last tick: {_summary(problems)})")
+        if duty != 0:
+            self.duty_unconfirmed = True  # the device may run it, or keep the previous duty
+        elif self.duty != 0 or self.duty_unconfirmed:
+            raise DriverIOError(f"roboclaw driver: 0 V (duty 0) not acknowledged within {budget * 1e3:.1f} ms "
+                                f"on {cfg.port} ({_summary(problems)}); the motor may still be driven")
+        # else: 0 V again, after a confirmed 0: the motor is off either way, the tick is counted.
+
+    def _after_stale_ack(self, port: serial.Serial, reply: bytes, deadline: float) -> bytes:
+        """The encoder reply when the previous write's late 0xFF came in front of it: the reply
+        without that byte, plus the byte still in flight, passes the CRC."""
+        self._ack_pending = False
+        try:
+            p.parse_encoders(self._address, reply)
+            return reply  # it was data after all
+        except p.ProtocolError:
+            pass
+        shifted = reply[1:] + self._collect(port, 1, deadline)
+        try:
+            p.parse_encoders(self._address, shifted)
+        except p.ProtocolError:
+            return reply
+        self.stats.stale_acks += 1
+        return shifted
+
+    def _note_problem(self, exc: p.ProtocolError, reply: bytes) -> str:
+        """Count a bad encoder reply and name it for the fault text."""
+        if exc.kind == "crc":
+            self.stats.crc_errors += 1
+            return "bad CRC"
+        self.stats.incomplete += 1
+        return "no reply" if not reply else f"short reply ({len(reply)} of {ENCODERS_REPLY_BYTES} bytes)"
+
+    # ----- bytes on the wire -----------------------------------------------------------
+    def _exchange(self, port: serial.Serial, request: bytes, reply_len: Optional[int],
+                  deadline: float) -> bytes:
+        """Send `request`, collect its reply until `deadline` (monotonic s); never blocks past it.
+        reply_len None: a version reply, complete at its terminator plus CRC."""
+        try:
+            port.reset_input_buffer()   # a late reply from an earlier try must not pass for this one
+            try:
+                port.write(request)
+            except serial.SerialTimeoutException:
+                return b""              # output blocked: the device is not reading
+        except (serial.SerialException, OSError, termios.error, ValueError) as exc:
+            raise _PortLost(_describe(exc)) from None
+        self.stats.bytes_out += len(request)
+        if reply_len is None:
+            return self._collect(port, p.VERSION_MAX_BYTES + 2, deadline, p.version_reply_complete)
+        return self._collect(port, reply_len, deadline)
+
+    def _collect(self, port: serial.Serial, count: int, deadline: float,
+                 complete: Optional[Callable[[bytes], bool]] = None) -> bytes:
+        """Up to `count` bytes that arrive before `deadline` (fewer once `complete`), sending nothing."""
+        buf = bytearray()
+        try:
+            while len(buf) < count and not (complete is not None and complete(buf)):
+                left = deadline - time.monotonic()
+                if left <= 0.0 or not select.select([port.fileno()], [], [], left)[0]:
+                    break
+                buf += port.read(count - len(buf))  # timeout=0: what is there, at most what is missing
+        except (serial.SerialException, OSError, termios.error, ValueError) as exc:
+            raise _PortLost(_describe(exc)) from None
+        self.stats.bytes_in += len(buf)
+        return bytes(buf)
+
+    # ----- ending ----------------------------------------------------------------------
+    def _require_port(self) -> serial.Serial:
+        """The open port, or DriverIOError (repeating why the link was given up) at once."""
+        if self._port is None:
+            raise DriverIOError(self.lost_reason or f"roboclaw driver: serial port {self._config.port} is closed")
+        return self._port
+
+    def _give_up(self, reason: str) -> NoReturn:
+        """End the link: one 0 V attempt, close the port, raise DriverIOError naming `reason`."""
+        acknowledged = self._try_zero()
+        self.close()
+        outcome = "0 V sent and acknowledged" if acknowledged else "0 V attempted, not acknowledged"
+        message = f"roboclaw driver: {reason}; {outcome}; port closed"
+        self.lost_reason = message
+        log.error("%s", message)
+        raise DriverIOError(message)
+
+    def _try_zero(self) -> bool:
+        """A single duty-0 packet, waiting up to a period for the ack; True when it came."""
+        self.zero_attempts += 1
+        port = self._port
+        ok = False
+        if port is not None:
+            try:
+                packet = p.duty_packet(self._address, 0)
+                ok = self._exchange(port, packet, ACK_BYTES,
+                                    time.monotonic() + self._zero_budget_s) == bytes((p.ACK,))
+            except _PortLost:
+                ok = False
+        self.zero_acknowledged = ok
+        if ok:
+            self.duty, self.duty_unconfirmed = 0, False
+        return ok
+
+    def close(self) -> None:
+        """Release the port; never raises (a vanished device may refuse even the close)."""
+        port, self._port = self._port, None
+        if port is not None:
+            try:
+                port.close()
+            except (serial.SerialException, OSError):
+                pass
+
+
+def expect_ack(reply: bytes) -> bool:
+    """Parse a write's reply: exactly the acknowledgement byte."""
+    if reply == bytes((p.ACK,)):
+        return True
+    raise p.ProtocolError("short" if not reply else "malformed",
+                          "no acknowledgement" if not reply else f"unexpected reply {reply.hex()}")
+
+
+def _tally(problems: dict[str, int], what: str) -> None:
+    problems[what] = problems.get(what, 0) + 1
+
+
+def _summary(problems: dict[str, int]) -> str:
+    """What went wrong in one tick's tries, e.g. "bad CRC x4, no reply" (first seen first)."""
+    return ", ".join(k if n == 1 else f"{k} x{n}" for k, n in problems.items()) or "no reply"
+
+
+def _describe(exc: BaseException) -> str:
+    """An exception as a short text; termios.error carries (errno, text) like OSError."""
+    if isinstance(exc, termios.error) and len(exc.args) == 2:
+        return f"[Errno {exc.args[0]}] {exc.args[1]}"
+    return str(exc) or type(exc).__name__
+
+
+def _open_error_text(port: str, exc: serial.SerialException) -> str:
+    """One sentence for a port that would not open, from pyserial's errno."""
+    code = getattr(exc, "errno", None)
+    if code in (errno.ENOENT, errno.ENODEV, errno.ENXIO):
+        return (f"roboclaw driver: serial port {port} does not exist (is the RoboClaw plugged in and powered? "
+                f"see docs/hardware.md for the udev rule).")
+    if code in (errno.EACCES, errno.EPERM):
+        return (f"roboclaw driver: permission denied on serial port {port} (add the user to the dialout "
+                f"group and log in again).")
+    if code in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EBUSY):
+        return f"roboclaw driver: serial port {port} is busy: another program holds it open exclusively."
+    return f"roboclaw driver: cannot open serial port {port} ({exc})."
+
+
+__all__ = ["ACK_BYTES", "ENCODERS_REPLY_BYTES", "LinkStats", "MissedTick", "RoboclawLink", "expect_ack"]
