@@ -8,10 +8,10 @@ runs the whole 40-s schedule from there.
 
 - realtime (default): the emulator runs in its own process (`tests/roboclaw_emulator.py --serve`),
   its plant on the wall clock, as the device is separate hardware on the bench: it does not share
-  the loop's GIL (DESIGN.md, "Timing facts"). Unless --no-rt, both processes get
-  config/roboclaw.yaml's loop.realtime (the same SCHED_FIFO priority, mlockall, ...) where
-  permitted, the emulator's before its serving thread starts, since a real device answers in
-  bounded time. The loop is paced by CLOCK_MONOTONIC.
+  the loop's GIL, so the loop's own Python work cannot delay its replies. Unless --no-rt, both
+  processes get config/roboclaw.yaml's loop.realtime (the same SCHED_FIFO priority, mlockall,
+  ...) where permitted, the emulator's before its serving thread starts, since a real device
+  answers in bounded time. The loop is paced by CLOCK_MONOTONIC.
 - lockstep (`--lockstep`): the emulator is a thread in this process, its plant paced by the loop's
   VirtualClock: fast and deterministic motion; the I/O times are still wall time.
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import importlib
 
-from hal.base import Driver, DriverContext, clamp_voltage
+from hal.base import Driver, DriverContext, TruthSource, clamp_voltage
 from hal.errors import (DriverConfigError, DriverIOError, DriverOpenError, HalError, ReadingMissed,
                         SettingError, first_line)
 
@@ -41,6 +41,6 @@ def create_driver(kind: str, config: object, context: DriverContext) -> Driver:
 
 __all__ = [
     "DRIVER_KINDS", "Driver", "DriverConfigError", "DriverContext", "DriverIOError",
-    "DriverOpenError", "HalError", "ReadingMissed", "SettingError", "clamp_voltage", "create_driver",
+    "DriverOpenError", "HalError", "ReadingMissed", "SettingError", "TruthSource", "clamp_voltage", "create_driver",
     "driver_class", "driver_config_class", "first_line",
 ]

@@ -1,9 +1,12 @@
-"""The driver interface every backend implements, with the shared safety policy in one place.
+"""The driver interface every backend implements, and the guarantees every driver gives.
 
 Template methods: `read`, `write`, `safe_off` and `close` are final here; drivers implement
-the `_open`, `_read`, `_write` and `_close` hooks. The base guarantees that a write is finite
-and within the hardware voltage limit, that `safe_off` and `close` are idempotent and never
-raise, and that every failure surfaces as a `hal.errors` exception.
+the `_open`, `_read`, `_write` and `_close` hooks. The base guarantees, for every driver, that
+a write is finite and within the hardware voltage limit, that open ends at 0 V, that `safe_off`
+and `close` are idempotent and never raise, and that every failure surfaces as a `hal.errors`
+exception. These are device-side guards, not decisions: when the motor may be driven is decided
+above the HAL, by the daemon's supervisor. A driver is a context manager: `with driver:` opens
+it (at 0 V) and, whatever happens inside, writes 0 V and closes it.
 """
 
 from __future__ import annotations
@@ -11,7 +14,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Protocol, runtime_checkable
 
 from hal.errors import DriverIOError, DriverOpenError, HalError
 
@@ -37,14 +40,21 @@ class DriverContext:
 
     `clock` is the loop's time source in seconds (virtual in lockstep runs), `voltage_limit`
     the hard output limit, `period_s` the loop period (drivers size their I/O deadlines on it).
-    `plant` and `linear_model` are only used by the simulated driver.
+    Anything only one backend needs is in that backend's own config section.
     """
 
     clock: Callable[[], float]
     voltage_limit: float
     period_s: float
-    plant: object | None = None
-    linear_model: tuple | None = None
+
+
+@runtime_checkable
+class TruthSource(Protocol):
+    """An optional capability: a driver that knows the plant's true state (the simulated one)."""
+
+    def ground_truth(self) -> tuple[float, float, float, float]:
+        """(alpha, beta, alpha_dot, beta_dot) as they really are, unquantised."""
+        ...
 
 
 class Driver(ABC):
@@ -73,6 +83,13 @@ class Driver(ABC):
             except HalError:
                 pass
             raise DriverOpenError(f"{self.kind} driver: the device did not accept 0 V at open ({exc})") from None
+
+    def __enter__(self) -> "Driver":
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def close(self) -> None:
         """Drive 0 V (best effort) and release the device. Idempotent, never raises."""
@@ -123,10 +140,6 @@ class Driver(ABC):
     def last_written(self) -> float:
         """The last voltage the device accepted (0 after safe_off)."""
         return self._last_written
-
-    def ground_truth(self) -> tuple[float, float, float, float] | None:
-        """The true plant state when the driver knows it (simulation only), else None."""
-        return None
 
     # ----- hooks -----------------------------------------------------------------------
     @abstractmethod

@@ -34,7 +34,7 @@ def _parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="run the controller on the simulated plant, virtual clock")
     s.add_argument("--config", required=True)
     s.add_argument("--duration", type=_positive_float)
-    s.add_argument("--plant", choices=("nonlinear", "linear"), default="nonlinear")
+    s.add_argument("--plant", choices=("nonlinear", "linear"), help="default: driver.sim.dynamics (nonlinear)")
     s.add_argument("--initial-state", type=_four_numbers, metavar="A,B,AD,BD")
     s.add_argument("--telemetry", metavar="OUT.csv")
     s.add_argument("--json", action="store_true")

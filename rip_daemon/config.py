@@ -6,6 +6,7 @@ Every problem raises ConfigError naming the key path, e.g.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,9 +15,9 @@ from typing import Any, Literal, Optional
 import numpy as np
 import yaml
 
+from furuta.parameters import FurutaParameters
 from hal import DRIVER_KINDS, driver_config_class
 from hal.errors import first_line
-from furuta import FurutaParameters
 from rip_daemon.errors import DEFAULT_SOCKET
 from rip_daemon.control.reference import Step
 from rip_daemon.schema import ConfigError, convert, from_mapping, key_text, number
@@ -91,7 +92,7 @@ class ReferenceConfig:
 class DriverConfig:
     """`kind` picks the backend; its own section (driver.<kind>) configures it."""
 
-    kind: Literal["sim", "qnet", "roboclaw"]
+    kind: str                                     # one of hal.DRIVER_KINDS
     sections: dict = field(default_factory=dict)
 
     @property
@@ -182,7 +183,7 @@ def config_from_data(data: Any, source: str = "<memory>") -> Config:
     if limits.engage_angle >= limits.pendulum_angle:
         raise ConfigError("limits.engage_angle", "must be smaller than limits.pendulum_angle")
     reference = from_mapping(ReferenceConfig, data.get("reference"), "reference")
-    driver = _driver(data["driver"])
+    driver = _driver(data["driver"], plant)
     telemetry = from_mapping(TelemetryConfig, data.get("telemetry"), "telemetry")
     control = from_mapping(ControlConfig, data.get("control"), "control")
     return Config(plant=plant, controller=controller, limits=limits, driver=driver, loop=loop,
@@ -224,7 +225,7 @@ def _q_matrix(q: Any) -> np.ndarray:
     return m
 
 
-def _driver(data: Any) -> DriverConfig:
+def _driver(data: Any, plant: FurutaParameters) -> DriverConfig:
     if not isinstance(data, dict):
         raise ConfigError("driver", "expected a mapping with `kind` and the driver's own section")
     allowed = ("kind",) + DRIVER_KINDS
@@ -233,9 +234,16 @@ def _driver(data: Any) -> DriverConfig:
             raise ConfigError(f"driver.{key_text(key)}", f"unknown key (known here: {', '.join(allowed)})")
     if "kind" not in data:
         raise ConfigError("driver.kind", f"missing (one of {', '.join(DRIVER_KINDS)})")
-    kind = convert(Literal["sim", "qnet", "roboclaw"], data["kind"], "driver.kind")
+    kind = convert(Literal[DRIVER_KINDS], data["kind"], "driver.kind")
     sections = {}
     for name in DRIVER_KINDS:
         if name in data or name == kind:
             sections[name] = from_mapping(driver_config_class(name), data.get(name), f"driver.{name}")
+    if "sim" in sections:
+        sections["sim"] = with_sim_truth(sections["sim"], plant)
     return DriverConfig(kind=kind, sections=sections)
+
+
+def with_sim_truth(sim: Any, plant: FurutaParameters) -> Any:
+    """The sim section with its true plant filled in: `driver.sim.plant`, else the design's `plant:`."""
+    return sim if sim.plant is not None else dataclasses.replace(sim, plant=plant)

@@ -29,6 +29,7 @@ is powered on, serves until SIGTERM, SIGINT (or stdin's end, if asked), then pri
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import select
@@ -91,9 +92,9 @@ class RoboclawEmulator:
         self.duty_commands: list[tuple[float, int]] = []   # (clock, duty) of every valid command 32
         self.serial_timeout_units = 0
         self._lock = threading.RLock()
-        self._sim = SimDriver(sim or SimConfig(), DriverContext(
-            clock=clock, voltage_limit=max(battery_volts, 1e-9), period_s=period_s,
-            plant=plant or FurutaParameters()))
+        sim = sim or SimConfig()
+        self._sim = SimDriver(dataclasses.replace(sim, plant=sim.plant or plant or FurutaParameters()), DriverContext(
+            clock=clock, voltage_limit=max(battery_volts, 1e-9), period_s=period_s))
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
         self.path = os.ttyname(self._slave)

@@ -86,8 +86,8 @@ def test_the_spy_sees_a_driver_being_built_and_opened(driver_spy):
     design_from_config(config)
     assert driver_spy == []
     session = build_session(config, VirtualClock())
-    session.driver.open()
-    session.driver.close()
+    with session.driver:
+        pass
     assert driver_spy == ["create_driver", "driver_class", "Driver.open"]
     driver_spy.clear()
 

@@ -112,7 +112,7 @@ def test_a_driver_failure_keeps_zero_volts_and_start_exits_3_after_stop(tmp_path
     finally:
         if daemon.poll() is None:
             daemon.kill()
-    assert daemon.returncode == 3, err  # the driver failed: DESIGN.md's exit 3
+    assert daemon.returncode == 3, err  # the driver failed: exit 3 (docs/design.md)
     rows, _ = assert_clean_end(tmp_path, err)
     first_fault = next(i for i, r in enumerate(rows) if r["state"] == "fault")
     assert all(float(r["u"]) == 0.0 for r in rows[first_fault:])

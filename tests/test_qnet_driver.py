@@ -111,11 +111,7 @@ def run(bench: Bench, duration: float, config: Optional[Config] = None,
     config = config or qnet_config(bench.server.address)
     session = build_session(config, bench.clock, engage_at_once=True, services=services,
                             on_state_change=lambda old, new, why: changes.append((old, new, why)))
-    session.driver.open()
-    try:
-        session.loop.run(duration)
-    finally:
-        session.driver.close()
+    session.run(duration)
     return session, changes
 
 
@@ -180,11 +176,7 @@ def test_engages_after_the_hold_while_the_hand_holds_it_as_start_does(bench: Ben
     changes: list[tuple[str, str, str]] = []
     session = build_session(config, bench.clock,  # no engage_at_once: the supervisor's engage hold
                             on_state_change=lambda old, new, why: changes.append((old, new, why)))
-    session.driver.open()
-    try:
-        session.loop.run(4.0)
-    finally:
-        session.driver.close()
+    session.run(4.0)
     sup = session.loop.supervisor
     assert [new for _, new, _ in changes] == ["balancing", "stopped"]
     assert sup.engaged_at == pytest.approx(config.limits.engage_hold, abs=0.02)
@@ -205,11 +197,7 @@ def test_a_pendulum_swinging_through_hanging_down_is_not_an_implausible_reading(
             seen.append(loop.beta)
 
     session = build_session(qnet_config(bench.server.address), bench.clock, services=(Watch(),))
-    session.driver.open()
-    try:
-        session.loop.run(3.0)
-    finally:
-        session.driver.close()
+    session.run(3.0)
     assert max(seen) > 3.0 and min(seen) < -3.0  # it did swing through hanging down
     assert session.loop.supervisor.first_fault is None, session.loop.supervisor.first_fault
 

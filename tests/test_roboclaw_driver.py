@@ -19,7 +19,7 @@ from typing import Callable
 
 import pytest
 
-from hal import DriverContext, DriverIOError, DriverOpenError
+from hal import DriverContext, DriverIOError, DriverOpenError, ReadingMissed
 from hal.roboclaw import protocol as p
 from hal.roboclaw.config import RoboclawConfig
 from hal.roboclaw.driver import RoboclawDriver
@@ -56,7 +56,7 @@ class Rig:
     def driver(self) -> RoboclawDriver:
         """A bare driver (not opened) with the loop's context."""
         context = DriverContext(clock=self.clock.now, voltage_limit=self.config.limits.voltage,
-                                period_s=self.config.period_s, plant=self.config.plant)
+                                period_s=self.config.period_s)
         return RoboclawDriver(self.settings, context)
 
     def session(self, *, engage_at_once: bool = True, services=()) -> Session:
@@ -331,6 +331,32 @@ def test_one_dropped_reply_is_tolerated(make_rig) -> None:
     assert session.loop.supervisor.first_fault is None, rig.changes
     assert rig.emulator.counters.dropped == 1
     assert session.driver.stats.failed_reads + session.driver.stats.failed_writes >= 1
+
+
+def test_a_corrupted_encoder_reply_is_a_missed_reading_holding_the_last_good_one(make_rig) -> None:
+    """At 2400 baud a retry (50.2 ms) never fits the 40-ms read budget: one flipped bit costs the
+    tick. The driver says so (ReadingMissed with the last good reading), and the next good reply
+    gives fresh angles of the falling pendulum, not the held ones."""
+    rig = make_rig(baudrate=2400, read_budget=8.0)
+    drv = rig.driver()
+    drv.open()
+    try:
+        good = drv.read()
+        rig.clock.advance(0.1)
+        rig.emulator.corrupt_replies(1)
+        with pytest.raises(ReadingMissed, match=r"no valid encoder reply this tick \(bad CRC\); holding") as missed:
+            drv.read()
+        assert missed.value.held == good
+        assert isinstance(missed.value, DriverIOError) and drv.port_open
+        assert (drv.stats.crc_errors, drv.stats.failed_reads, drv.stats.retries) == (1, 1, 0)
+        rig.clock.advance(0.1)
+        _, beta = drv.read()
+        assert beta != pytest.approx(good[1], abs=0.01)         # the pendulum fell on: not the held value
+        q = 2 * math.pi / 2048
+        assert beta == pytest.approx(rig.emulator.state[1], abs=2 * q)
+        assert drv.stats.failed_reads == 1
+    finally:
+        drv.close()
 
 
 @pytest.mark.parametrize("knob", ["drop_replies", "stop_answering"])

@@ -17,7 +17,7 @@ FRICTIONLESS = FurutaParameters(arm_friction=0.0, pendulum_damping=0.0)
 
 
 def energy(p: FurutaParameters, x) -> float:
-    """Kinetic + potential energy from the Lagrangian written out independently (NOTES.md)."""
+    """Kinetic + potential energy from the Lagrangian written out independently (docs/model.md)."""
     _, b, ad, bd = x
     m1, m2, l1, l2 = p.arm_mass, p.pendulum_mass, p.arm_length, p.pendulum_length
     t = (m1 * l1**2 / 6 + m2 * l1**2 / 2 + m2 * l2**2 * math.sin(b) ** 2 / 6) * ad**2 \
@@ -63,8 +63,8 @@ def test_angular_momentum_about_vertical_axis_is_conserved_without_torque():
 
 
 def make_driver(clock: VirtualClock, **kw) -> SimDriver:
-    ctx = DriverContext(clock=clock.now, voltage_limit=10.0, period_s=0.005, plant=FurutaParameters())
-    d = SimDriver(SimConfig(**kw), ctx)
+    ctx = DriverContext(clock=clock.now, voltage_limit=10.0, period_s=0.005)
+    d = SimDriver(SimConfig(plant=FurutaParameters(), **kw), ctx)
     d.open()
     return d
 

@@ -105,7 +105,7 @@ def test_verify_harness_sees_problems(tmp_path: Path) -> None:
     assert "is not executable" in result.stdout + result.stderr
 
 
-# ----- the contract (DESIGN.md, issue 3) -----------------------------------------------
+# ----- the contract (docs/design.md, issue 3) -----------------------------------------
 def test_unit_has_the_required_settings() -> None:
     d = directives(UNIT.read_text())
     single = {k: v[-1] for k, v in d.items()}

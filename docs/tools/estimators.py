@@ -1,8 +1,8 @@
 """Velocity estimators that differentiate the measurement, driving the same LQR law as the observer.
 
-Each class has the interface the control loop calls on `ObserverLqrController`:
+Each class implements the loop's `rip_daemon.control.interface.Controller`:
 `step(alpha, beta, r, enabled) -> u`, `reset(alpha, beta)`, and the attributes
-`alpha_dot_hat`, `beta_dot_hat`, `saturated`. They only replace how the two velocities are
+`alpha_dot_hat`, `beta_dot_hat`, `saturated`; `run_simulation(controller_factory=...)` runs it. They only replace how the two velocities are
 obtained; K, u = -K (x_hat - [r, 0, 0, 0]) and the saturation are the project's own.
 
 - `BackwardDifferenceLqrController`: x_dot_hat[k] = (y[k] - y[k-1]) / T.

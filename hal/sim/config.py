@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal, Optional
 
+from furuta.parameters import FurutaParameters
+
 FAULT_KINDS = ("read_error", "write_error", "nan", "encoder_jump", "frozen_encoder", "disconnect")
 
 
@@ -33,6 +35,12 @@ class FaultConfig:
 class SimConfig:
     """The simulated plant: integration, sensors, the hand that holds the pendulum, faults."""
 
+    # The simulated rig's true parameters; the config loader fills in the top-level `plant:` (what
+    # the controller is designed from) when this is not given, so model error is a config edit.
+    plant: Optional[FurutaParameters] = None
+    # "linear": the plant linearised at the upright (x' = A x + B u), as in the paper's linear
+    # simulations (`simulate --plant linear`); "nonlinear": the full Furuta equations.
+    dynamics: Literal["nonlinear", "linear"] = "nonlinear"
     realtime: bool = False
     initial_state: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     seed: int = 0

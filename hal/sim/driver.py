@@ -10,11 +10,11 @@ from __future__ import annotations
 import math
 import random
 
+from furuta import FurutaDynamics, FurutaParameters, LinearDynamics, rk4_step
 from hal.base import Driver, DriverContext, wrap_angle
 from hal.errors import DriverConfigError, DriverIOError
 from hal.sim.config import SimConfig
 from hal.sim.disturbance import Disturbance
-from furuta import FurutaDynamics, FurutaParameters, LinearDynamics, rk4_step
 
 ENCODER_JUMP_RAD = 1.0  # what an `encoder_jump` fault adds to the arm reading
 
@@ -27,11 +27,12 @@ class SimDriver(Driver):
     def __init__(self, config: SimConfig, context: DriverContext) -> None:
         super().__init__(context)
         self._config = config
-        if context.linear_model is not None:
-            a, b = context.linear_model
-            self._dynamics = LinearDynamics(a, b)
+        plant = config.plant if config.plant is not None else FurutaParameters()
+        if config.dynamics == "linear":
+            from furuta.linear import linearise  # numpy: only for the linear comparison plant
+
+            self._dynamics = LinearDynamics(*linearise(plant))
         else:
-            plant = context.plant if context.plant is not None else FurutaParameters()
             self._dynamics = FurutaDynamics(plant)
         self._h = context.period_s / config.substeps
         self._quantum = 2.0 * math.pi / config.encoder_counts_per_rev
@@ -87,6 +88,7 @@ class SimDriver(Driver):
         self._volts = 0.0
 
     def ground_truth(self) -> tuple[float, float, float, float]:
+        """The true state (hal.base.TruthSource): what telemetry records beside the readings."""
         return self._state  # type: ignore[return-value]
 
     @property

@@ -16,7 +16,10 @@ from rip_daemon.control.design import Design
 
 
 class ObserverLqrController:
-    """Discrete reduced-order observer feeding the LQR law, saturated at `voltage_limit`."""
+    """Discrete reduced-order observer feeding the LQR law, saturated at `voltage_limit`.
+
+    Implements `rip_daemon.control.interface.Controller`.
+    """
 
     def __init__(self, design: Design, voltage_limit: float) -> None:
         k = design.K.ravel()

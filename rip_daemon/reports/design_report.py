@@ -16,7 +16,7 @@ def _poles(values: np.ndarray) -> list[list[float]]:
 
 
 def design_dict(d: Design) -> dict[str, Any]:
-    """Everything `design --json` reports (DESIGN.md fields first)."""
+    """Everything `design --json` reports (the fields docs/design.md lists first)."""
     return {
         "A": plain(d.A), "B": plain(d.B), "C": plain(d.C),
         "K": plain(d.K.ravel()), "L": plain(d.L),

@@ -1,7 +1,7 @@
 """Streaming run metrics: integrals, extremes and per-step tracking figures in O(steps) memory.
 
 Integrals use the rectangle rule over the loop period (the voltage is held for a period, so
-for u it is exact). Step figures follow DESIGN.md: undershoot is the largest move against the
+for u it is exact). Step figures follow docs/design.md: undershoot is the largest move against the
 step direction from the previous setpoint, overshoot the largest move beyond the target, both
 as fractions of |amplitude|; settling_s is when alpha enters and stays within `settle_band`
 rad of the target before the next step (None when it never does).

@@ -2,8 +2,10 @@
 
 Deadlines are t0 + k T on the injected clock. A tick that starts one or more whole periods
 late skips the periods it missed (no catch-up burst) and keeps the phase; every missed period
-is counted in `overruns`, and `max_consecutive_overruns` late ticks in a row is a fault.
-`simulate` (virtual clock) and `start` (wall clock) both run exactly this code.
+is counted in `overruns`. The loop decides nothing about safety: it reports every event (a
+reading, a missed reading, a driver error, how late the tick was) to the supervisor and writes
+what `supervisor.output()` allows. `simulate` (virtual clock) and `start` (wall clock) both run
+exactly this code.
 """
 
 from __future__ import annotations
@@ -12,17 +14,15 @@ import math
 import time
 from typing import Callable, Optional, Protocol, Sequence
 
-from hal import Driver, HalError
-from rip_daemon.run.clock import Clock
-from rip_daemon.control.observer_lqr import ObserverLqrController
+from hal import Driver, HalError, ReadingMissed, TruthSource
+from rip_daemon.control.interface import Controller
 from rip_daemon.control.reference import StepSchedule
-from rip_daemon.run.stats import Histogram
 from rip_daemon.reports.summary import RunSummary
-from rip_daemon.safety.supervisor import BALANCING, FAULT, Supervisor
+from rip_daemon.run.clock import Clock
+from rip_daemon.run.stats import Histogram
+from rip_daemon.safety.faults import State
+from rip_daemon.safety.supervisor import Supervisor
 from rip_daemon.service.telemetry import TelemetryWriter
-
-
-DRIVER_FAULT_PREFIX = "driver error: "  # a latched fault with this reason is the driver failing (exit 3)
 
 
 class Service(Protocol):
@@ -34,9 +34,9 @@ class Service(Protocol):
 class ControlLoop:
     """Owns one run of the controller against one open driver."""
 
-    def __init__(self, *, driver: Driver, controller: ObserverLqrController, schedule: StepSchedule,
+    def __init__(self, *, driver: Driver, controller: Controller, schedule: StepSchedule,
                  supervisor: Supervisor, clock: Clock, period_s: float,
-                 max_consecutive_overruns: int = 3, telemetry: Optional[TelemetryWriter] = None,
+                 telemetry: Optional[TelemetryWriter] = None,
                  summary: Optional[RunSummary] = None, services: Sequence[Service] = (),
                  on_overrun: Callable[[float, int], None] | None = None) -> None:
         self.driver = driver
@@ -45,7 +45,6 @@ class ControlLoop:
         self.supervisor = supervisor
         self.clock = clock
         self.period_s = period_s
-        self.max_consecutive_overruns = max_consecutive_overruns
         self.telemetry = telemetry
         self.summary = summary
         self.services = list(services)
@@ -54,15 +53,19 @@ class ControlLoop:
         self.compute = Histogram()
         self.ticks = 0
         self.overruns = 0
-        self.consecutive_late = 0
         self.stop_reason: Optional[str] = None
         self.t = 0.0
         self.r = 0.0
         self.alpha = math.nan
         self.beta = math.nan
         self.u = 0.0
-        self._record_truth = driver.ground_truth() is not None
+        self._truth = driver.ground_truth if isinstance(driver, TruthSource) else None
         self._observer_started = False
+
+    @property
+    def consecutive_late(self) -> int:
+        """Late ticks in a row (what the systemd watchdog checks), as the supervisor counts them."""
+        return self.supervisor.consecutive_late
 
     def request_stop(self, reason: str) -> None:
         """Ask the loop to end after the current tick (safe from signal handlers)."""
@@ -92,13 +95,13 @@ class ControlLoop:
                 wall_started = time.perf_counter()
                 late = started - deadline
                 self.latency.add(late * 1e6)
-                if late >= period:
-                    missed = int(late // period)
+                missed = int(late // period) if late >= period else 0
+                if missed:
                     k += missed
                     deadline = t0 + k * period
                     self._note_overrun(deadline - t0, missed)
                 else:
-                    self.consecutive_late = 0
+                    self.supervisor.on_timing(k * period, 0, self.overruns)
                 self._tick(k * period, late, wall_started)
                 k += 1
                 for service in self.services:
@@ -115,22 +118,23 @@ class ControlLoop:
         sup, ctrl = self.supervisor, self.controller
         try:
             alpha, beta = self.driver.read()
+        except ReadingMissed as exc:
+            alpha, beta = sup.on_missed_reading(t, exc.held, self.u)
         except HalError as exc:
             alpha = beta = math.nan
-            sup.fault(t, f"{DRIVER_FAULT_PREFIX}{exc}")
+            sup.on_driver_error(t, exc)
         else:
             sup.observe(t, alpha, beta, self.u)
-        balancing = sup.state == BALANCING
+        balancing = sup.state is State.BALANCING
         t_ref = t - sup.engaged_at if balancing and sup.engaged_at is not None else None
         r = self.schedule(t_ref) if t_ref is not None else 0.0
-        if math.isfinite(alpha) and math.isfinite(beta):
+        u = 0.0
+        if math.isfinite(alpha) and math.isfinite(beta):  # a NaN must not reach the observer's state
             if not self._observer_started:  # zero velocity estimates at the first reading
                 ctrl.reset(alpha, beta)
                 self._observer_started = True
             u = ctrl.step(alpha, beta, r, enabled=balancing)
-        else:
-            u = 0.0
-        u = self._write(t, u)
+        u = self._write(t, sup.output(t, u))
         saturated = ctrl.saturated and balancing
         self._record(t, r, alpha, beta, u, late, wall_started, t_ref, balancing, saturated)
 
@@ -138,8 +142,8 @@ class ControlLoop:
         try:
             return self.driver.write(u)
         except HalError as exc:
-            self.supervisor.fault(t, f"{DRIVER_FAULT_PREFIX}{exc}")
-            self.driver.safe_off()
+            self.supervisor.on_driver_error(t, exc)
+            self.driver.safe_off()  # the supervisor's answer to a driver fault is 0 V
             return 0.0
 
     def _record(self, t: float, r: float, alpha: float, beta: float, u: float, late: float,
@@ -150,21 +154,18 @@ class ControlLoop:
         self.t, self.r, self.alpha, self.beta, self.u = t, r, alpha, beta, u
         state = self.supervisor.state
         if self.telemetry is not None:
-            truth = self.driver.ground_truth() if self._record_truth else None
-            fault = self.supervisor.fault_reason if state == FAULT else None
+            truth = self._truth() if self._truth is not None else None
+            fault = self.supervisor.fault_reason if state is State.FAULT else None
             self.telemetry.record(t, r, alpha, beta, self.controller.alpha_dot_hat,
                                   self.controller.beta_dot_hat, u, state, late * 1e6, compute_us, truth, fault)
         if self.summary is not None:
-            self.summary.add(t_ref, r, alpha, beta, u, balancing, saturated, state == FAULT)
+            self.summary.add(t_ref, r, alpha, beta, u, balancing, saturated, state is State.FAULT)
 
     def _note_overrun(self, t: float, missed: int) -> None:
         self.overruns += missed
-        self.consecutive_late += 1
         if self._on_overrun is not None:
             self._on_overrun(t, missed)
-        if self.consecutive_late >= self.max_consecutive_overruns:
-            self.supervisor.fault(t, f"overrun: {self.consecutive_late} late ticks in a row "
-                                     f"({self.overruns} periods missed in all)")
+        self.supervisor.on_timing(t, missed, self.overruns)
 
     def _final_tick(self, t: float) -> None:
         """Stop: 0 V on the motor, then one last row with u = 0 and state `stopped`."""

@@ -1,4 +1,9 @@
-"""Assembly: config -> design -> controller, supervisor, driver and loop, for simulate and start."""
+"""One run, assembled and run the same way for `start`, `simulate`, tests and benchmarks.
+
+`build_session` turns a checked config into design, driver, controller, supervisor and loop
+(nothing opened yet); `Session.run` opens the driver (at 0 V), runs the loop and, whatever
+happens, writes 0 V, closes the driver and then the telemetry file.
+"""
 
 from __future__ import annotations
 
@@ -7,39 +12,42 @@ import math
 from dataclasses import dataclass
 from typing import Callable, Literal, Optional, Sequence
 
-from hal import DriverContext, create_driver
-from hal.errors import first_line
-from hal.sim.config import SimConfig
-from rip_daemon.run.clock import Clock
-from rip_daemon.config import Config, DriverConfig
-from rip_daemon.control.observer_lqr import ObserverLqrController
 import numpy as np
 
+from furuta.linear import ModelError, checked_linearise
+from hal import Driver, DriverContext, create_driver, driver_config_class
+from hal.errors import first_line
+from rip_daemon.config import Config, DriverConfig, with_sim_truth
 from rip_daemon.control.design import Design, build_design
-from rip_daemon.errors import DesignError
-from rip_daemon.run.loop import ControlLoop, Service
-from furuta.linear import linearise
+from rip_daemon.control.interface import Controller
+from rip_daemon.control.observer_lqr import ObserverLqrController
 from rip_daemon.control.reference import StepSchedule
-from rip_daemon.schema import ConfigError
+from rip_daemon.errors import DesignError
 from rip_daemon.reports.summary import RunSummary
-from rip_daemon.safety.supervisor import Supervisor
+from rip_daemon.run.clock import Clock
+from rip_daemon.run.loop import ControlLoop, Service
+from rip_daemon.safety.supervisor import StateChange, Supervisor
+from rip_daemon.schema import ConfigError
 from rip_daemon.service.telemetry import TelemetryWriter
 
 PlantKind = Literal["nonlinear", "linear"]
+ControllerFactory = Callable[[Design, float], Controller]  # (design, voltage limit) -> controller
 
 
 def design_from_config(config: Config) -> Design:
     """The full design the config asks for; raises DesignError when it is unusable."""
     ctl = config.controller
-    with np.errstate(all="ignore"):
-        try:
-            a, b = linearise(config.plant)
-        except (ZeroDivisionError, OverflowError):
-            raise DesignError("plant", "these parameters give no finite linear model") from None
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
-        raise DesignError("plant", "these parameters give no finite linear model")
     try:
-        return _build(config, a, b, ctl)
+        a, b = checked_linearise(config.plant)
+    except ModelError as exc:
+        raise DesignError("plant", str(exc)) from None
+    try:
+        return build_design(
+            a, b, period_s=config.period_s,
+            q=config.q_matrix() if ctl.lqr is not None else None,
+            r=ctl.lqr.R if ctl.lqr is not None else None,
+            k=ctl.K, poles=ctl.observer.poles, l_given=ctl.observer.L,
+            discretisation=ctl.observer.discretisation)
     except DesignError:
         raise
     except (np.linalg.LinAlgError, ValueError, ZeroDivisionError, OverflowError) as exc:
@@ -47,22 +55,18 @@ def design_from_config(config: Config) -> Design:
                                         f"{first_line(exc, 80) if str(exc).strip() else 'no detail'})") from None
 
 
-def _build(config: Config, a, b, ctl) -> Design:
-    return build_design(
-        a, b, period_s=config.period_s,
-        q=config.q_matrix() if ctl.lqr is not None else None,
-        r=ctl.lqr.R if ctl.lqr is not None else None,
-        k=ctl.K, poles=ctl.observer.poles, l_given=ctl.observer.L,
-        discretisation=ctl.observer.discretisation)
-
-
-def with_sim_driver(config: Config, initial_state: Optional[Sequence[float]] = None) -> Config:
+def with_sim_driver(config: Config, initial_state: Optional[Sequence[float]] = None,
+                    dynamics: Optional[PlantKind] = None) -> Config:
     """The same config on the simulated driver, free from t = 0 (no hand holding the pendulum),
-    as the paper's simulations are; optionally from another initial state."""
-    sim = config.driver.sections.get("sim") or SimConfig()
-    sim = dataclasses.replace(sim, held_until=0.0)
+    as the paper's simulations are; optionally from another initial state, or on the linear
+    plant (`dynamics`; None keeps `driver.sim.dynamics`)."""
+    sim = config.driver.sections.get("sim") or driver_config_class("sim")()
+    changes: dict = {"held_until": 0.0}
+    if dynamics is not None:
+        changes["dynamics"] = dynamics
     if initial_state is not None:
-        sim = dataclasses.replace(sim, initial_state=tuple(float(v) for v in initial_state))
+        changes["initial_state"] = tuple(float(v) for v in initial_state)
+    sim = with_sim_truth(dataclasses.replace(sim, **changes), config.plant)
     sections = dict(config.driver.sections, sim=sim)
     return dataclasses.replace(config, driver=DriverConfig(kind="sim", sections=sections))
 
@@ -82,36 +86,54 @@ class Session:
     loop: ControlLoop
 
     @property
-    def driver(self):
+    def driver(self) -> Driver:
         return self.loop.driver
 
+    def run(self, duration: Optional[float] = None, *,
+            on_open: Callable[["Session"], None] | None = None) -> str:
+        """Open the driver at 0 V, call `on_open`, run the loop; returns why the run ended.
 
-def build_session(config: Config, clock: Clock, *, plant: PlantKind = "nonlinear",
-                  engage_at_once: bool = False, telemetry_path: Optional[str] = None,
-                  summary_window_end: float = math.inf, services: Sequence[Service] = (),
-                  on_state_change: Callable[[str, str, str], None] | None = None,
+        Whatever happens (stop, fault, exception, an open that fails), the driver ends at 0 V
+        and closed, and only then is the telemetry file finished: no row is lost.
+        """
+        try:
+            with self.driver:
+                if on_open is not None:
+                    on_open(self)
+                return self.loop.run(duration)
+        finally:
+            if self.loop.telemetry is not None:
+                self.loop.telemetry.close()
+
+
+def build_session(config: Config, clock: Clock, *, engage_at_once: bool = False,
+                  telemetry_path: Optional[str] = None, summary_window_end: float = math.inf,
+                  services: Sequence[Service] = (), on_state_change: StateChange | None = None,
                   on_overrun: Callable[[float, int], None] | None = None,
-                  design: Optional[Design] = None, telemetry_label: str = "telemetry.path") -> Session:
-    """Build design, controller, supervisor, driver and loop from a checked config."""
+                  design: Optional[Design] = None, telemetry_label: str = "telemetry.path",
+                  controller_factory: Optional[ControllerFactory] = None) -> Session:
+    """Build design, controller, supervisor, driver and loop from a checked config.
+
+    `controller_factory` puts another control law (any `Controller`) in the loop instead of
+    the observer + LQR; the experiments use it to compare velocity estimators.
+    """
     design = design or design_from_config(config)
     limit = config.limits.voltage
-    linear_model = (design.A, design.B) if plant == "linear" else None
-    context = DriverContext(clock=clock.now, voltage_limit=limit, period_s=config.period_s,
-                            plant=config.plant, linear_model=linear_model)
+    context = DriverContext(clock=clock.now, voltage_limit=limit, period_s=config.period_s)
     driver = create_driver(config.driver.kind, config.driver.settings, context)
     schedule = StepSchedule(config.reference.steps)
     supervisor = Supervisor(config.limits, config.period_s, engage_at_once=engage_at_once,
+                            max_consecutive_overruns=config.loop.max_consecutive_overruns,
                             on_change=on_state_change)
+    controller = (controller_factory or ObserverLqrController)(design, limit)
     telemetry = None
     if telemetry_path:
         try:
             telemetry = TelemetryWriter(telemetry_path)
         except OSError as exc:
             raise ConfigError(telemetry_label, f"cannot write {telemetry_path} ({exc.strerror or exc})") from None
-    loop = ControlLoop(driver=driver, controller=ObserverLqrController(design, limit), schedule=schedule,
-                       supervisor=supervisor, clock=clock, period_s=config.period_s,
-                       max_consecutive_overruns=config.loop.max_consecutive_overruns,
-                       telemetry=telemetry,
+    loop = ControlLoop(driver=driver, controller=controller, schedule=schedule, supervisor=supervisor,
+                       clock=clock, period_s=config.period_s, telemetry=telemetry,
                        summary=RunSummary(schedule, config.period_s, window_end=summary_window_end),
                        services=services, on_overrun=on_overrun)
     return Session(config=config, design=design, loop=loop)

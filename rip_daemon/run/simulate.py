@@ -3,53 +3,46 @@
 from __future__ import annotations
 
 import time
-from typing import Any, Callable, Optional, Sequence
+from typing import Any, Optional, Sequence
 
-from rip_daemon.run.clock import VirtualClock
 from rip_daemon.config import Config
-from rip_daemon.control.design import Design
 from rip_daemon.jsonable import plain
-from rip_daemon.run.session import PlantKind, build_session, default_duration, design_from_config, with_sim_driver
+from rip_daemon.run.clock import VirtualClock
+from rip_daemon.run.session import (ControllerFactory, PlantKind, build_session, default_duration,
+                                    design_from_config, with_sim_driver)
 
 
-def run_simulation(config: Config, *, duration: Optional[float] = None, plant: PlantKind = "nonlinear",
+def run_simulation(config: Config, *, duration: Optional[float] = None, plant: Optional[PlantKind] = None,
                    initial_state: Optional[Sequence[float]] = None,
                    telemetry_path: Optional[str] = None,
-                   controller_factory: Optional[Callable[[Design, float], Any]] = None) -> dict[str, Any]:
+                   controller_factory: Optional[ControllerFactory] = None) -> dict[str, Any]:
     """Run the loop in lockstep on the sim driver and return the `simulate --json` object.
 
     Balancing engages at once (no hold), as in the paper's simulations; the pendulum is free
-    from t = 0. Raises ConfigError/DesignError before anything runs. `controller_factory`
-    (design, voltage limit) -> controller swaps another velocity estimator into the same loop,
-    for the experiments that compare estimators.
+    from t = 0. `plant` "linear" integrates the linearised plant (None: `driver.sim.dynamics`).
+    Raises ConfigError/DesignError before anything runs. `controller_factory` runs another
+    `Controller` in the same loop, for the experiments that compare velocity estimators.
     """
-    config = with_sim_driver(config, initial_state)
+    config = with_sim_driver(config, initial_state, plant)
     duration = default_duration(config) if duration is None else duration
     design = design_from_config(config)
-    session = build_session(config, VirtualClock(), plant=plant, engage_at_once=True,
-                            telemetry_path=telemetry_path, summary_window_end=duration, design=design,
-                            telemetry_label="--telemetry")
+    session = build_session(config, VirtualClock(), engage_at_once=True, telemetry_path=telemetry_path,
+                            summary_window_end=duration, design=design, telemetry_label="--telemetry",
+                            controller_factory=controller_factory)
     loop = session.loop
-    if controller_factory is not None:
-        loop.controller = controller_factory(design, config.limits.voltage)
     started = time.perf_counter()
-    session.driver.open()
-    try:
-        loop.run(duration)
-    finally:
-        session.driver.close()
-        if loop.telemetry is not None:
-            loop.telemetry.close()
+    session.run(duration)
     wall = time.perf_counter() - started
     sup = loop.supervisor
+    sim = config.driver.settings
     result: dict[str, Any] = {
         "ticks": loop.ticks,
         "duration_s": duration,
         "wall_s": wall,
         "realtime_factor": duration / wall if wall > 0 else None,
-        "plant": plant,
+        "plant": sim.dynamics,
         "rate_hz": config.loop.rate_hz,
-        "initial_state": list(config.driver.settings.initial_state),
+        "initial_state": list(sim.initial_state),
         "fell": sup.falls > 0,
         "fault": sup.first_fault,
         "final_state": sup.state,

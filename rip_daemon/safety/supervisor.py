@@ -1,11 +1,15 @@
-"""The safety state machine: when the motor may be driven, and why it may not.
+"""The safety state machine: the one place that decides when the motor may be driven, and why not.
 
 waiting_upright --(|beta| < engage_angle, held nearly still for engage_hold)--> balancing
 balancing --(fall)--> fault --(fall_holdoff)--> waiting_upright
 balancing --(arm limit, frozen encoder)--> fault (latched)
-any --(bad reading, driver error, overrun burst)--> fault (latched)
+any --(bad reading, driver error, overrun burst, non-finite output)--> fault (latched)
 any --(stop)--> stopped
-Outside `balancing` the loop writes 0 V, in the very tick the state changes.
+
+The loop only reports what happened (a reading, a missed reading, a driver error, how late a
+tick was) and asks `output()` what to write; outside `balancing` that is 0 V, in the very tick
+the state changes. Every fault is a `Fault` of a `FaultKind`, which says whether it latches and
+which exit code a run that ends on it has.
 """
 
 from __future__ import annotations
@@ -13,31 +17,33 @@ from __future__ import annotations
 import math
 from typing import Callable, Optional
 
+from hal.errors import HalError
 from rip_daemon.config import LimitsConfig
-
-WAITING = "waiting_upright"
-BALANCING = "balancing"
-FAULT = "fault"
-STOPPED = "stopped"
-STATES = (WAITING, BALANCING, FAULT, STOPPED)
+from rip_daemon.errors import EXIT_OK
+from rip_daemon.safety.faults import Fault, FaultKind, State
 
 _RATE_FILTER_S = 0.05  # time constant of the "held still" rate estimate
 
+StateChange = Callable[[State, State, str], None]
+
 
 class Supervisor:
-    """Checks every reading and decides the state; the only place safety rules live."""
+    """Checks every reading and event, decides the state and the voltage that may be written."""
 
     def __init__(self, limits: LimitsConfig, period_s: float, *, engage_at_once: bool = False,
-                 on_change: Callable[[str, str, str], None] | None = None) -> None:
+                 max_consecutive_overruns: int = 3, on_change: StateChange | None = None) -> None:
         self.limits = limits
         self.period_s = period_s
         self.engage_hold = 0.0 if engage_at_once else limits.engage_hold
-        self.state = WAITING
-        self.fault_reason: Optional[str] = None   # the latest fault, kept for `status`
-        self.first_fault: Optional[str] = None    # the first fault of the run
+        self.max_consecutive_overruns = max_consecutive_overruns
+        self.state = State.WAITING
+        self.latest: Optional[Fault] = None      # the latest fault, kept for `status`
+        self.first: Optional[Fault] = None       # the first fault of the run
         self.latched = False
         self.falls = 0
-        self.engaged_at: Optional[float] = None   # reference time origin
+        self.missed_readings = 0                 # ticks whose reading the driver could not refresh
+        self.consecutive_late = 0                # late ticks in a row, as the loop reported them
+        self.engaged_at: Optional[float] = None  # reference time origin
         self._on_change = on_change
         self._prev: tuple[float, float] | None = None
         self._rate_a = 0.0
@@ -47,13 +53,31 @@ class Supervisor:
         self._beta_still_since = 0.0
         self._alpha_still_since = 0.0
 
-    # ----- per tick --------------------------------------------------------------------
-    def observe(self, t: float, alpha: float, beta: float, u_applied: float) -> str:
+    # ----- what status and the exit code read ------------------------------------------
+    @property
+    def fault_reason(self) -> Optional[str]:
+        """The latest fault's sentence (a latched fault keeps its first reason)."""
+        return self.latest.reason if self.latest is not None else None
+
+    @property
+    def first_fault(self) -> Optional[str]:
+        """The first fault's sentence of the run, if any."""
+        return self.first.reason if self.first is not None else None
+
+    @property
+    def exit_code(self) -> int:
+        """0 unless a fault latched; then the exit code of that fault's kind (3 driver, 4 safety)."""
+        if not self.latched or self.latest is None:
+            return EXIT_OK
+        return self.latest.kind.exit_code
+
+    # ----- events the loop reports, once per tick ----------------------------------------
+    def observe(self, t: float, alpha: float, beta: float, u_applied: float) -> State:
         """Check this tick's reading (u_applied: the voltage on the motor until now)."""
-        if self.state == STOPPED:
+        if self.state is State.STOPPED:
             return self.state
         if not (math.isfinite(alpha) and math.isfinite(beta)):
-            return self.fault(t, f"implausible reading: alpha={alpha}, beta={beta} (not a number)")
+            return self.fault(t, FaultKind.IMPLAUSIBLE_READING, f"alpha={alpha}, beta={beta} (not a number)")
         prev = self._prev
         self._prev = (alpha, beta)
         if prev is not None:
@@ -61,50 +85,84 @@ class Supervisor:
             db = math.remainder(beta - prev[1], 2.0 * math.pi)  # beta wraps at +/-pi when hanging
             jump = self.limits.max_jump
             if abs(da) > jump or abs(db) > jump:
-                return self.fault(t, f"implausible reading: angle jumped by {max(abs(da), abs(db)):.3f} rad "
-                                     f"in one tick (limit {jump:g} rad)")
+                return self.fault(t, FaultKind.IMPLAUSIBLE_READING,
+                                  f"angle jumped by {max(abs(da), abs(db)):.3f} rad in one tick (limit {jump:g} rad)")
             self._update_still(da, db)
-            frozen = self._frozen(t, da, db, u_applied) if self.state == BALANCING else None
+            frozen = self._frozen(t, da, db, u_applied) if self.state is State.BALANCING else None
             if frozen is not None:
-                return self.fault(t, frozen)
-        if self.state == FAULT:
+                return self.fault(t, FaultKind.FROZEN_ENCODER, frozen)
+        if self.state is State.FAULT:
             if not self.latched and t >= self._fault_until:
-                self._change(WAITING, "fall hold-off over")
+                self._change(State.WAITING, "fall hold-off over")
                 self._upright_since = None
             return self.state
-        if self.state == WAITING:
+        if self.state is State.WAITING:
             if self._may_engage(t, alpha, beta):
                 self.engaged_at = t
                 self._beta_still_since = self._alpha_still_since = t
-                self._change(BALANCING, f"pendulum upright (beta={beta:.3f} rad)")
+                self._change(State.BALANCING, f"pendulum upright (beta={beta:.3f} rad)")
             return self.state
-        # balancing
         if abs(beta) > self.limits.pendulum_angle:
             self.falls += 1
-            return self.fault(t, f"fall: |beta| = {abs(beta):.3f} rad > limits.pendulum_angle "
-                                 f"{self.limits.pendulum_angle:g}", latch=False)
+            return self.fault(t, FaultKind.FALL, f"|beta| = {abs(beta):.3f} rad > limits.pendulum_angle "
+                                                 f"{self.limits.pendulum_angle:g}")
         if abs(alpha) > self.limits.arm_angle:
-            return self.fault(t, f"arm limit: |alpha| = {abs(alpha):.3f} rad > limits.arm_angle "
-                                 f"{self.limits.arm_angle:g}")
+            return self.fault(t, FaultKind.ARM_LIMIT, f"|alpha| = {abs(alpha):.3f} rad > limits.arm_angle "
+                                                      f"{self.limits.arm_angle:g}")
         return self.state
 
-    def fault(self, t: float, reason: str, latch: bool = True) -> str:
-        """Enter `fault` (0 V from this tick on); a latched fault lasts until stop."""
-        if self.state == STOPPED or self.latched:
-            return self.state  # a latched fault keeps its first reason
-        self.fault_reason = reason
-        if self.first_fault is None:
-            self.first_fault = reason
-        self.latched = self.latched or latch
+    def on_missed_reading(self, t: float, held: tuple[float, float], u_applied: float) -> tuple[float, float]:
+        """The driver could not refresh this tick's reading: count it, check and use the held one.
+
+        The link gives itself up (a driver error) after its own limit of missed ticks in a row;
+        until then one stale sample is what the observer gets, as a real sampler would hold it.
+        """
+        self.missed_readings += 1
+        self.observe(t, held[0], held[1], u_applied)
+        return held
+
+    def on_driver_error(self, t: float, error: HalError) -> State:
+        """A read or write failed: a latched driver fault (exit 3)."""
+        return self.fault(t, FaultKind.DRIVER_ERROR, str(error))
+
+    def on_timing(self, t: float, missed_periods: int, missed_in_all: int) -> State:
+        """How late this tick started: `missed_periods` whole periods (0: on time)."""
+        if missed_periods == 0:
+            self.consecutive_late = 0
+            return self.state
+        self.consecutive_late += 1
+        if self.consecutive_late >= self.max_consecutive_overruns:
+            return self.fault(t, FaultKind.OVERRUN, f"{self.consecutive_late} late ticks in a row "
+                                                    f"({missed_in_all} periods missed in all)")
+        return self.state
+
+    def output(self, t: float, u: float) -> float:
+        """The voltage that may be written now: the controller's `u` while balancing, else 0 V."""
+        if self.state is not State.BALANCING:
+            return 0.0
+        if not math.isfinite(u):
+            self.fault(t, FaultKind.NON_FINITE_OUTPUT, f"the controller asked for {u!r} V")
+            return 0.0
+        return u
+
+    def fault(self, t: float, kind: FaultKind, detail: str) -> State:
+        """Enter `fault` (0 V from this tick on); a latched fault lasts until stop and keeps its reason."""
+        if self.state is State.STOPPED or self.latched:
+            return self.state
+        fault = Fault(kind, t, detail)
+        self.latest = fault
+        if self.first is None:
+            self.first = fault
+        self.latched = kind.latches
         self._fault_until = t + self.limits.fall_holdoff
         self.engaged_at = None
-        self._change(FAULT, reason)
+        self._change(State.FAULT, fault.reason)
         return self.state
 
-    def stop(self, reason: str = "stop requested") -> None:
-        """Enter `stopped`; nothing leaves it."""
-        if self.state != STOPPED:
-            self._change(STOPPED, reason)
+    def stop(self, reason: str = "stopped") -> None:
+        """Enter `stopped` (0 V); nothing leaves it."""
+        if self.state is not State.STOPPED:
+            self._change(State.STOPPED, reason)
 
     # ----- helpers ---------------------------------------------------------------------
     def _may_engage(self, t: float, alpha: float, beta: float) -> bool:
@@ -126,7 +184,7 @@ class Supervisor:
         self._rate_b += w * (db / self.period_s - self._rate_b)
 
     def _frozen(self, t: float, da: float, db: float, u_applied: float) -> Optional[str]:
-        """A reason when an encoder has stopped counting, else None.
+        """What is frozen when an encoder has stopped counting, else None.
 
         An upright pendulum is unstable, so its count cannot stay the same for long while it
         is balanced; the arm count cannot stay the same while a large voltage drives the motor.
@@ -139,14 +197,14 @@ class Supervisor:
         if da != 0.0 or abs(u_applied) < lim.frozen_voltage:
             self._alpha_still_since = t
         if t - self._beta_still_since >= lim.frozen_time - 1e-9:
-            return (f"frozen encoder: the pendulum count has not changed for {lim.frozen_time:g} s "
+            return (f"the pendulum count has not changed for {lim.frozen_time:g} s "
                     "while balancing (an upright pendulum is never that still)")
         if t - self._alpha_still_since >= lim.frozen_time - 1e-9:
-            return (f"frozen encoder: the arm count has not changed for {lim.frozen_time:g} s "
+            return (f"the arm count has not changed for {lim.frozen_time:g} s "
                     f"while |u| >= {lim.frozen_voltage:g} V")
         return None
 
-    def _change(self, new: str, why: str) -> None:
+    def _change(self, new: State, why: str) -> None:
         old, self.state = self.state, new
-        if self._on_change is not None and old != new:
+        if self._on_change is not None and old is not new:
             self._on_change(old, new, why)

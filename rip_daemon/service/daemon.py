@@ -12,19 +12,16 @@ import signal
 from dataclasses import dataclass
 from typing import Any, Optional
 
-from rip_daemon.run.clock import MonotonicClock, VirtualClock
 from rip_daemon.config import Config
-from rip_daemon.service.control_socket import ControlServer, ControlSocketError
-from rip_daemon.run.loop import DRIVER_FAULT_PREFIX, ControlLoop
-from rip_daemon.service.logs import Throttle, get_logger
-from rip_daemon.service.realtime import apply_realtime
 from rip_daemon.jsonable import plain
+from rip_daemon.run.clock import MonotonicClock, VirtualClock
+from rip_daemon.run.loop import ControlLoop
+from rip_daemon.run.session import Session, build_session, design_from_config
+from rip_daemon.safety.faults import State
+from rip_daemon.service.control_socket import ControlServer, ControlSocketError
+from rip_daemon.service.logs import Throttle, get_logger
+from rip_daemon.service.realtime import RealtimeState, apply_realtime
 from rip_daemon.service.sd_notify import Notifier
-from rip_daemon.run.session import build_session, design_from_config
-
-EXIT_OK = 0
-EXIT_DRIVER = 3
-EXIT_FAULT = 4
 
 
 class ControlSocketInUse(RuntimeError):
@@ -32,7 +29,7 @@ class ControlSocketInUse(RuntimeError):
 
 
 def status_of(loop: ControlLoop) -> dict[str, Any]:
-    """The `status --json` object (DESIGN.md fields)."""
+    """The `status --json` object (the fields docs/design.md lists)."""
     sup = loop.supervisor
     return plain({
         "state": sup.state,
@@ -44,6 +41,7 @@ def status_of(loop: ControlLoop) -> dict[str, Any]:
         "fault": sup.fault_reason,
         "fault_latched": sup.latched,
         "falls": sup.falls,
+        "missed_readings": sup.missed_readings,
         "timing": {
             "rate_hz": 1.0 / loop.period_s,
             "ticks": loop.ticks,
@@ -54,14 +52,6 @@ def status_of(loop: ControlLoop) -> dict[str, Any]:
             "compute_us_p99": loop.compute.percentile(99),
         },
     })
-
-
-def exit_code(loop: ControlLoop) -> int:
-    """0 after a clean stop; 3 when a latched fault was the driver failing; 4 for any other latched fault."""
-    sup = loop.supervisor
-    if not sup.latched:
-        return EXIT_OK
-    return EXIT_DRIVER if (sup.fault_reason or "").startswith(DRIVER_FAULT_PREFIX) else EXIT_FAULT
 
 
 @dataclass
@@ -82,8 +72,8 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
     clock = VirtualClock() if lockstep else MonotonicClock()
     overrun_log = Throttle(1.0)
 
-    def on_state_change(old: str, new: str, why: str) -> None:
-        event = log.warning if new == "fault" else log.info
+    def on_state_change(old: State, new: State, why: str) -> None:
+        event = log.warning if new is State.FAULT else log.info
         event("state", old=old, new=new, reason=why)
 
     def on_overrun(t: float, missed: int) -> None:
@@ -106,16 +96,13 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
         server.close()  # nothing ran: leave no socket behind
         raise
     loop = session.loop
-    rt = None
-    previous_handlers = {}
-    try:
-        # Signals first: a stop asked for while the device opens ends the run at its first tick.
-        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):  # no reload: SIGHUP stops at 0 V
-            previous_handlers[sig] = signal.signal(sig, lambda s, _f: loop.request_stop(signal.Signals(s).name))
-        session.driver.open()
-        for message in getattr(session.driver, "messages", ()):
+    realtime: list[RealtimeState] = []
+
+    def on_open(opened: Session) -> None:
+        """The driver is open at 0 V: say what it found, then take the real-time measures."""
+        for message in getattr(opened.driver, "messages", ()):
             log.info("driver", message=message)
-        for message in getattr(session.driver, "warnings", ()):
+        for message in getattr(opened.driver, "warnings", ()):
             log.warning("driver", message=message)
         log.info("started", driver=config.driver.kind, clock="virtual" if lockstep else "monotonic",
                  rate_hz=config.loop.rate_hz, K=plain(design.K.ravel()), L=plain(design.L), L_d=plain(design.L_d),
@@ -125,22 +112,24 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
                  telemetry=config.telemetry.path, socket=server.path)
         if not lockstep:
             rt = apply_realtime(config.loop.realtime)
+            realtime.append(rt)
             log.info("realtime", applied=rt.applied, refused=rt.refused)
-        reason = loop.run(duration)
+
+    previous_handlers = {}
+    try:
+        # Signals first: a stop asked for while the device opens ends the run at its first tick.
+        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):  # no reload: SIGHUP stops at 0 V
+            previous_handlers[sig] = signal.signal(sig, lambda s, _f: loop.request_stop(signal.Signals(s).name))
+        reason = session.run(duration, on_open=on_open)  # ends at 0 V, driver closed, telemetry finished
     finally:
         notifier.stopping(f"stopping: {loop.stop_reason}")
-        session.driver.close()
         for sig, handler in previous_handlers.items():
             signal.signal(sig, handler)
-        if rt is not None:
+        for rt in realtime:
             rt.release()
-        try:
-            if loop.telemetry is not None:
-                loop.telemetry.close()
-        finally:
-            server.close()
+        server.close()
     status = status_of(loop)
-    code = exit_code(loop)
+    code = loop.supervisor.exit_code
     log.info("stopped", reason=reason, exit_code=code, fault=loop.supervisor.fault_reason,
              ticks=loop.ticks, overruns=loop.overruns, falls=loop.supervisor.falls,
              telemetry_rows=loop.telemetry.rows if loop.telemetry else None,

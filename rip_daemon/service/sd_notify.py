@@ -29,6 +29,8 @@ from typing import Callable, Mapping, Optional, Protocol
 
 import structlog
 
+from rip_daemon.safety.faults import State
+
 STATUS_INTERVAL_S = 1.0
 MAX_STATUS_CHARS = 200
 
@@ -224,7 +226,7 @@ def status_line(loop: LoopView) -> str:
     sup = loop.supervisor
     line = (f"{sup.state}, t={loop.t:.1f} s, overruns={loop.overruns}, "
             f"p99 latency={loop.latency.percentile(99):.0f} us")
-    if sup.fault_reason and (sup.state == "fault" or sup.latched):
+    if sup.fault_reason and (sup.state == State.FAULT or sup.latched):
         line += f"; {'latched ' if sup.latched else ''}fault: {sup.fault_reason}"
     return line
 

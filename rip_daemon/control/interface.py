@@ -1,0 +1,28 @@
+"""The controller interface the loop runs: what any control law (observer + LQR, a mode manager
+for swing-up, an estimator under comparison) must offer, and nothing more."""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A discrete control law called once per tick with the measured angles and the reference.
+
+    `step` returns the voltage it wants (already saturated at the configured limit); with
+    `enabled` false it returns 0 V but keeps its estimators tracking the plant. After each step
+    the velocity estimates and whether the output saturated are readable as attributes.
+    """
+
+    alpha_dot_hat: float
+    beta_dot_hat: float
+    saturated: bool
+
+    def reset(self, alpha: float, beta: float) -> None:
+        """Start the estimators at the reading (alpha, beta), with zero velocity estimates."""
+        ...
+
+    def step(self, alpha: float, beta: float, r: float, enabled: bool = True) -> float:
+        """One tick: estimate, compute the voltage, advance the estimators; returns the voltage."""
+        ...

@@ -1,0 +1,53 @@
+"""The supervisor's vocabulary: the states of a run and the kinds of fault, each with its policy.
+
+A state's value is the text that status, telemetry and the logs carry. A fault kind carries the
+words every reason starts with, whether it latches (0 V until `stop`) and the exit code `start`
+ends with when it is the latched fault. Nothing decides anything from the text of a reason.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum, StrEnum
+
+from rip_daemon.errors import EXIT_DRIVER, EXIT_FAULT
+
+
+class State(StrEnum):
+    """The state of a run; only `BALANCING` may drive the motor."""
+
+    WAITING = "waiting_upright"
+    BALANCING = "balancing"
+    FAULT = "fault"
+    STOPPED = "stopped"
+
+
+class FaultKind(Enum):
+    """A kind of fault: (reason prefix, latches, exit code when latched)."""
+
+    FALL = ("fall", False, EXIT_FAULT)
+    ARM_LIMIT = ("arm limit", True, EXIT_FAULT)
+    IMPLAUSIBLE_READING = ("implausible reading", True, EXIT_FAULT)
+    FROZEN_ENCODER = ("frozen encoder", True, EXIT_FAULT)
+    OVERRUN = ("overrun", True, EXIT_FAULT)
+    NON_FINITE_OUTPUT = ("non-finite output", True, EXIT_FAULT)
+    DRIVER_ERROR = ("driver error", True, EXIT_DRIVER)
+
+    def __init__(self, label: str, latches: bool, exit_code: int) -> None:
+        self.label = label
+        self.latches = latches
+        self.exit_code = exit_code
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One fault as it happened: its kind, when (loop time, s), and what exactly was seen."""
+
+    kind: FaultKind
+    t: float
+    detail: str
+
+    @property
+    def reason(self) -> str:
+        """The sentence status, telemetry and the logs show, e.g. `fall: |beta| = 0.61 rad > ...`."""
+        return f"{self.kind.label}: {self.detail}"
