@@ -73,6 +73,13 @@ class _TimedDriver:
         finally:
             self.write_ns.append(time.perf_counter_ns() - t)
 
+    def __enter__(self) -> "_TimedDriver":
+        self._inner.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._inner.close()
+
     def __getattr__(self, name: str) -> Any:
         return getattr(self._inner, name)
 
@@ -137,11 +144,7 @@ def run(duration_s: float = 40.0, realtime: bool = True) -> dict[str, Any]:
         timed = _TimedDriver(loop.driver)
         loop.driver = timed
         started = time.perf_counter()
-        timed.open()
-        try:
-            stop_reason = loop.run(duration_s)
-        finally:
-            timed.close()
+        stop_reason = session.run(duration_s)  # the daemon's own lifecycle: open at 0 V ... 0 V, closed
         wall = time.perf_counter() - started
     finally:
         if proc is not None:

@@ -220,17 +220,20 @@ def run(duration_s: float, realtime: bool, *, apply_rt: bool = False,
                                      telemetry=dataclasses.replace(base.telemetry, path=None))
         session = build_session(config, clock)
         driver = session.driver
-        driver.open()
         timer = _TickTimer(driver)
-        stats0 = dataclasses.replace(driver.stats)
-        wall0 = time.perf_counter()
+        opened: dict[str, Any] = {}
+
+        def on_open(_session: Any) -> None:
+            opened["stats0"] = dataclasses.replace(driver.stats)
+            opened["wall0"] = time.perf_counter()
+
         try:
-            session.loop.run(duration_s + hold)
+            session.run(duration_s + hold, on_open=on_open)  # the daemon's own lifecycle
         finally:
             timer.active = False
-            stats1 = dataclasses.replace(driver.stats)
-            wall = time.perf_counter() - wall0
-            driver.close()
+        stats1 = dataclasses.replace(driver.stats)
+        wall = time.perf_counter() - opened["wall0"]
+        stats0 = opened["stats0"]
     finally:
         emulator.stop()
         if rt_state is not None:
