@@ -28,7 +28,7 @@ class FaultConfig:
     """An injected fault: from `at` seconds (plant time) on, the driver misbehaves as `kind` says."""
 
     at: float = field(metadata={"non_negative": True})
-    kind: Literal["read_error", "write_error", "nan", "encoder_jump", "frozen_encoder", "disconnect"]
+    kind: Literal[FAULT_KINDS]  # type: ignore[valid-type]  # the one list of injectable faults
 
 
 @dataclass(frozen=True)
