@@ -55,7 +55,7 @@ class LqrConfig:
 class ObserverConfig:
     poles: Optional[tuple[float, float]] = None
     L: Optional[tuple[tuple[float, float], tuple[float, float]]] = None
-    discretisation: Literal["exact", "zoh"] = "exact"   # see rip_daemon/design.py
+    discretisation: Literal["exact", "zoh"] = "exact"   # see rip_daemon/control/design.py
 
 
 @dataclass(frozen=True)
