@@ -113,11 +113,11 @@ def test_nothing_points_outside_the_repository() -> None:
     tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
     if not tracked:
         pytest.skip("not a git checkout")
-    needles = ("../shared", "DESIGN.md", "NOTES.md")
+    needles = ("../" + "shared", "DESIGN" + ".md", "NOTES" + ".md")  # spelt apart: this file finds none in itself
     hits = []
     for name in tracked:
         path = ROOT / name
-        if path.suffix in (".png", ".json") or not path.is_file() or name == "tests/test_architecture.py":
+        if path.suffix in (".png", ".json") or not path.is_file():
             continue
         text = path.read_text(errors="replace")
         hits += [f"{name}: {n}" for n in needles if n in text]
