@@ -76,13 +76,15 @@ class Driver(ABC):
         self._is_open = True
         try:
             self.write(0.0)
-        except HalError as exc:
+        except BaseException as exc:  # whatever went wrong, nothing is left open
             self._is_open = False
             try:
                 self._close()
-            except HalError:
+            except Exception:  # noqa: BLE001 - the first failure is the one to report
                 pass
-            raise DriverOpenError(f"{self.kind} driver: the device did not accept 0 V at open ({exc})") from None
+            if isinstance(exc, HalError):
+                raise DriverOpenError(f"{self.kind} driver: the device did not accept 0 V at open ({exc})") from None
+            raise
 
     def __enter__(self) -> "Driver":
         self.open()

@@ -46,10 +46,11 @@ class DriverConfigError(HalError, SettingError):
     """A driver setting is invalid; `path` names the config key."""
 
 
-def first_line(error: BaseException | str, limit: int = 200) -> str:
+def first_line(error: BaseException | str, limit: int | None = None) -> str:
     """The first line of an error's text, without a closing full stop (DAQmx and YAML errors run
-    over many lines); the exception's type name when it has no text."""
+    over many lines), cut at `limit` characters if given; the type name when it has no text."""
     text = str(error).strip()
     if not text:
         return type(error).__name__ if isinstance(error, BaseException) else ""
-    return text.splitlines()[0].rstrip(". ")[:limit]
+    line = text.splitlines()[0].rstrip(". ")
+    return line if limit is None else line[:limit]

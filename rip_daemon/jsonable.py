@@ -12,8 +12,10 @@ from typing import Any
 
 def plain(value: Any) -> Any:
     """`value` with arrays as lists, complex as [re, im], NaN and infinities as None, recursively."""
-    if value is None or isinstance(value, (bool, str)):
+    if value is None or isinstance(value, bool):
         return value
+    if isinstance(value, str):
+        return value if type(value) is str else str(value)  # an enum's text, e.g. State.FAULT -> "fault"
     if isinstance(value, int):
         return value
     if isinstance(value, float):

@@ -122,3 +122,12 @@ def test_nothing_points_outside_the_repository() -> None:
         text = path.read_text(errors="replace")
         hits += [f"{name}: {n}" for n in needles if n in text]
     assert not hits, hits
+
+
+def test_the_loop_decides_no_fault_itself() -> None:
+    """One owner for safety: the loop reports events; only the supervisor raises a fault."""
+    loop_source = MODULES["rip_daemon.run.loop"].read_text()
+    assert ".fault(" not in loop_source and "FaultKind" not in loop_source
+    for name, path in MODULES.items():
+        if name.startswith("rip_daemon.") and name not in ("rip_daemon.safety.supervisor", "rip_daemon.safety.faults"):
+            assert "FaultKind." not in path.read_text(), f"{name} decides a fault kind"

@@ -144,3 +144,21 @@ def test_a_controller_that_asks_for_nan_gets_0_v_on_the_motor_and_a_latched_faul
     assert sup.first.kind is FaultKind.NON_FINITE_OUTPUT and sup.latched and sup.exit_code == 4
     assert any(v != 0.0 for v in applied[:100])
     assert all(v == 0.0 for v in applied[100:]) and len(applied) == 200
+
+
+def test_an_exception_while_opening_leaves_nothing_open(paper_config):
+    """`with driver:` never reaches __exit__ when open raises: open itself must clean up."""
+    s = build_session(with_sim_driver(paper_config), VirtualClock(), engage_at_once=True)
+    driver = s.driver
+    closed = []
+    original_write, original_close = driver._write, driver._close
+
+    def first_write_explodes(volts):
+        driver._write = original_write
+        raise RuntimeError("a bug in a driver")
+
+    driver._write = first_write_explodes
+    driver._close = lambda: (closed.append(True), original_close())
+    with pytest.raises(RuntimeError, match="a bug in a driver"):
+        s.run(1.0)
+    assert not driver.is_open and closed == [True] and s.loop.ticks == 0

@@ -197,3 +197,7 @@ def test_a_missed_reading_is_counted_and_the_held_one_checked(paper_config):
     assert sup.missed_readings == 1 and sup.state == State.BALANCING
     sup.on_missed_reading(0.010, (0.0, 2.0), 0.0)  # even a held reading must be plausible
     assert sup.state == State.FAULT and sup.first.kind is FaultKind.IMPLAUSIBLE_READING
+
+
+def test_state_values_are_the_contract_strings():
+    assert [s.value for s in State] == ["waiting_upright", "balancing", "fault", "stopped"]

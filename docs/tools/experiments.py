@@ -1,8 +1,8 @@
 """The paper's experiments (Sections 4.2.2, 4.2.3) and observer vs differentiation, through the daemon's loop.
 
-Every run goes through the project's own path: `rip_daemon.run.simulate.run_simulation`, or
-`rip_daemon.run.session.build_session` + `ControlLoop.run` on a virtual clock when a different
-velocity estimator is swapped into `session.loop.controller` (it only calls that interface).
+Every run goes through the project's own path, `rip_daemon.run.simulate.run_simulation` on a
+virtual clock; a different velocity estimator is passed as its `controller_factory` (any
+`rip_daemon.control.interface.Controller`).
 Tables go to docs/experiments-results.md (and to the marked blocks of docs/experiments.md),
 plots to docs/img/*.png, the markdown also to stdout.
 
@@ -809,7 +809,7 @@ def run_observer(opts: Options) -> str:
              f"quantisation error std {q / math.sqrt(12) * 1e3:.3f} mrad), Gaussian noise of std sigma added to "
              f"both angle readings (sim seed {NOISE_SEED}: every estimator sees the same noise sequence), "
              f"{opts.substeps} substeps. Each estimator is a controller class with the loop's interface "
-             f"(docs/tools/estimators.py) swapped into `session.loop.controller`; all use the same K and "
+             f"(docs/tools/estimators.py) run by `run_simulation(controller_factory=...)`; all use the same K and "
              f"saturation, and the loop resets each at its first reading (zero velocity). Velocity errors are "
              f"estimate minus the simulator's true velocity at the sampling instant, over t >= "
              f"{ERROR_FROM_S:g} s while balancing; RMS u over the same span; max |beta| over the whole run "

@@ -10,7 +10,7 @@ link (0 V attempted, port closed, DriverIOError naming the reason).
 from __future__ import annotations
 
 import logging
-from typing import Generic, Optional, TypeVar
+from typing import Optional
 
 from hal.base import Driver, DriverContext
 from hal.errors import DriverOpenError, ReadingMissed
@@ -21,21 +21,6 @@ from hal.roboclaw.link import ACK_BYTES, ENCODERS_REPLY_BYTES, LinkStats, Missed
 log = logging.getLogger("hal.roboclaw")
 
 MIN_SUPPLY_V = 2.0             # below this the motor supply is off (USB alone powers the logic)
-
-T = TypeVar("T")
-
-
-class _FromLink(Generic[T]):
-    """A read-only driver attribute that is the link's attribute of the same name, never a copy."""
-
-    def __set_name__(self, owner: type, name: str) -> None:
-        self._name = name
-
-    def __get__(self, driver: Optional["RoboclawDriver"], owner: Optional[type] = None) -> T:
-        if driver is None:
-            return self  # type: ignore[return-value]  # looked up on the class: the descriptor itself
-        return getattr(driver._link, self._name)
-
 
 class RoboclawDriver(Driver):
     """A Furuta pendulum on a Basicmicro RoboClaw in packet serial mode, through pyserial."""
@@ -107,14 +92,41 @@ class RoboclawDriver(Driver):
         """The device's serial timeout as armed (command 14 counts in 100 ms)."""
         return self.serial_timeout_units * p.SERIAL_TIMEOUT_UNIT_MS
 
-    # What the link saw, read straight from it (the link is the one place these live):
-    port_open: _FromLink[bool] = _FromLink()                  # False after close or a give-up
-    lost_reason: _FromLink[Optional[str]] = _FromLink()       # why the link was given up, if it was
-    stats: _FromLink[LinkStats] = _FromLink()                 # the link's counters since the last open
-    low_latency: _FromLink[bool] = _FromLink()                # ASYNC_LOW_LATENCY accepted at open
-    duty: _FromLink[int] = _FromLink()                        # the last duty the device acknowledged
-    zero_attempts: _FromLink[int] = _FromLink()               # 0 V attempts made while giving up
-    zero_acknowledged: _FromLink[Optional[bool]] = _FromLink()  # None until a give-up tried 0 V
+    # What the link saw, read from the link (the one place these live):
+    @property
+    def port_open(self) -> bool:
+        """False after close or after the link was given up."""
+        return self._link.port_open
+
+    @property
+    def lost_reason(self) -> Optional[str]:
+        """Why the link was given up, if it was."""
+        return self._link.lost_reason
+
+    @property
+    def stats(self) -> LinkStats:
+        """The link's counters since the last open."""
+        return self._link.stats
+
+    @property
+    def low_latency(self) -> bool:
+        """Whether ASYNC_LOW_LATENCY was accepted at open."""
+        return self._link.low_latency
+
+    @property
+    def duty(self) -> int:
+        """The last duty the device acknowledged."""
+        return self._link.duty
+
+    @property
+    def zero_attempts(self) -> int:
+        """0 V attempts made while giving the link up."""
+        return self._link.zero_attempts
+
+    @property
+    def zero_acknowledged(self) -> Optional[bool]:
+        """None until a give-up tried 0 V; then whether it was acknowledged."""
+        return self._link.zero_acknowledged
 
     # ----- open helpers ----------------------------------------------------------------
     def _arm_serial_timeout(self, messages: list[str]) -> None:

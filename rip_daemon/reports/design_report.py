@@ -56,6 +56,12 @@ def design_text(d: Design) -> str:
         f"observer poles = {poles(d.observer_poles)}",
         f"closed-loop poles (continuous) = {poles(d.closed_loop_poles)}",
         f"controllable = {d.controllable}, observable = {d.observable}",
+        f"discrete observer ({d.discretisation}, T = {d.period_s:g} s): eta+ = Phi eta + Gamma_y y + Gamma_u u, "
+        f"x_b = eta + L_d y",
+        f"  L_d = {row(d.L_d[0])}, {row(d.L_d[1])}",
+        f"  Phi = {row(d.Phi[0])}, {row(d.Phi[1])}",
+        f"  Gamma_y = {row(d.Gamma_y[0])}, {row(d.Gamma_y[1])}",
+        f"  Gamma_u = {row(d.Gamma_u)}",
         f"sampled closed loop at {1.0 / d.period_s:g} Hz: max |z| = {np.max(np.abs(d.discrete_closed_loop_poles)):.4f} (stable)",
     ]
     return "\n".join(lines)

@@ -174,6 +174,8 @@ class ControlLoop:
         self.supervisor.stop(self.stop_reason or "stopped")
         try:
             alpha, beta = self.driver.read()
+        except ReadingMissed as exc:
+            alpha, beta = exc.held
         except Exception:  # noqa: BLE001 - the last row is best effort; an earlier error is what matters
             alpha = beta = math.nan
         self._record(t, self.r, alpha, beta, 0.0, 0.0, wall_started, None, False, False)

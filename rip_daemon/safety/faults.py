@@ -8,7 +8,7 @@ ends with when it is the latched fault. Nothing decides anything from the text o
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import Enum, StrEnum
+from enum import Enum, StrEnum, unique
 
 from rip_daemon.errors import EXIT_DRIVER, EXIT_FAULT
 
@@ -22,6 +22,7 @@ class State(StrEnum):
     STOPPED = "stopped"
 
 
+@unique  # two kinds with the same policy tuple would otherwise silently be one
 class FaultKind(Enum):
     """A kind of fault: (reason prefix, latches, exit code when latched)."""
 

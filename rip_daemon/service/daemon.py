@@ -96,10 +96,11 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
         server.close()  # nothing ran: leave no socket behind
         raise
     loop = session.loop
-    realtime: list[RealtimeState] = []
+    rt: Optional[RealtimeState] = None
 
     def on_open(opened: Session) -> None:
         """The driver is open at 0 V: say what it found, then take the real-time measures."""
+        nonlocal rt
         for message in getattr(opened.driver, "messages", ()):
             log.info("driver", message=message)
         for message in getattr(opened.driver, "warnings", ()):
@@ -112,7 +113,6 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
                  telemetry=config.telemetry.path, socket=server.path)
         if not lockstep:
             rt = apply_realtime(config.loop.realtime)
-            realtime.append(rt)
             log.info("realtime", applied=rt.applied, refused=rt.refused)
 
     previous_handlers = {}
@@ -125,7 +125,7 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
         notifier.stopping(f"stopping: {loop.stop_reason}")
         for sig, handler in previous_handlers.items():
             signal.signal(sig, handler)
-        for rt in realtime:
+        if rt is not None:
             rt.release()
         server.close()
     status = status_of(loop)

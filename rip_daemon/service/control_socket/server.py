@@ -16,7 +16,7 @@ import structlog
 
 from hal.errors import first_line
 from rip_daemon.service.control_socket.errors import AlreadyRunningError, SocketPathError, os_reason
-from rip_daemon.service.control_socket.stale import _already_running, _remove_stale_socket
+from rip_daemon.service.control_socket.stale import already_running_text, remove_stale_socket
 from rip_daemon.service.control_socket.wire import (COMMANDS, MAX_REQUEST_BYTES, STOP_REASON,
                                                     JsonObject, encode, error_reply)
 
@@ -96,7 +96,7 @@ class ControlServer:
         except OSError as exc:
             raise SocketPathError(f"cannot create the directory {parent} for the control socket: "
                                   f"{os_reason(exc)}") from None
-        _remove_stale_socket(self.path)
+        remove_stale_socket(self.path)
         self._listener = self._bind()
         self._poller = select.poll()
         self._poller.register(self._listener.fileno(), _POLLIN)
@@ -110,7 +110,7 @@ class ControlServer:
         except OSError as exc:
             sock.close()
             if exc.errno == errno.EADDRINUSE:
-                raise AlreadyRunningError(_already_running(self.path)) from None
+                raise AlreadyRunningError(already_running_text(self.path)) from None
             raise SocketPathError(f"cannot create the control socket {self.path}: {os_reason(exc)}") from None
         try:
             os.chmod(self.path, SOCKET_MODE)        # the umask may have removed group bits
@@ -292,7 +292,7 @@ class ControlServer:
         try:
             request = json.loads(text)
         except (ValueError, RecursionError) as exc:
-            return error_reply(f"malformed JSON: {first_line(exc)}")
+            return error_reply(f"malformed JSON: {first_line(exc, 200)}")
         if not isinstance(request, dict):
             return error_reply('a request must be a JSON object such as {"cmd": "status"}')
         cmd = request.get("cmd")
@@ -309,16 +309,16 @@ class ControlServer:
         try:
             return {"ok": True, "status": self._status()}
         except Exception as exc:  # a bug in status() must not reach the loop
-            self._log_once("status", "status() failed", error=first_line(exc))
-            return error_reply(f"status failed: {type(exc).__name__}: {first_line(exc)}")
+            self._log_once("status", "status() failed", error=first_line(exc, 200))
+            return error_reply(f"status failed: {type(exc).__name__}: {first_line(exc, 200)}")
 
     def _do_stop(self) -> JsonObject:
         """Ask the loop to stop, then acknowledge."""
         try:
             self._stop(STOP_REASON)
         except Exception as exc:
-            self._log_once("stop", "stop() failed", error=first_line(exc))
-            return error_reply(f"stop failed: {type(exc).__name__}: {first_line(exc)}")
+            self._log_once("stop", "stop() failed", error=first_line(exc, 200))
+            return error_reply(f"stop failed: {type(exc).__name__}: {first_line(exc, 200)}")
         return {"ok": True}
 
     def _queue(self, client: _Client, data: bytes) -> None:

@@ -16,7 +16,7 @@ from rip_daemon.service.control_socket.errors import AlreadyRunningError, Socket
 _log = structlog.get_logger(__name__)
 
 
-def _remove_stale_socket(path: str) -> None:
+def remove_stale_socket(path: str) -> None:
     """Unlink `path` if it is a socket nobody listens on; refuse a live or foreign file."""
     try:
         st = os.lstat(path)
@@ -36,11 +36,11 @@ def _remove_stale_socket(path: str) -> None:
     except FileNotFoundError:
         return
     except (BlockingIOError, socket.timeout):
-        raise AlreadyRunningError(_already_running(path)) from None  # alive, backlog full
+        raise AlreadyRunningError(already_running_text(path)) from None  # alive, backlog full
     except OSError as exc:
         raise SocketPathError(f"cannot check the control socket {path}: {os_reason(exc)}") from None
     else:
-        raise AlreadyRunningError(_already_running(path))
+        raise AlreadyRunningError(already_running_text(path))
     finally:
         probe.close()
     try:
@@ -50,6 +50,6 @@ def _remove_stale_socket(path: str) -> None:
     _log.info("replaced a stale control socket", socket=path)
 
 
-def _already_running(path: str) -> str:
+def already_running_text(path: str) -> str:
     """The message refusing a second daemon on `path`."""
     return f"another rip-daemon is already running on {path}"
