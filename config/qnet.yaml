@@ -75,6 +75,13 @@ driver:
     #   session: rip-daemon     # prefix of the task names (sessions) on the server
     #   open_timeout_s: 10      # deadline of each call while opening and closing
     #   io_timeout_s: 0.25      # deadline of each per-tick read and write: a dead link is a fault
+    # A device-side stop if this host dies: NI-DAQmx's watchdog timer, armed at open where the
+    # device has one, kicked from the loop every timeout_s / 4; on expiry the device drives
+    # enable_line low and the AO to 0 V (where it supports those states). Off unless set: the
+    # ELVIS II most likely has no watchdog timer (open then warns and runs without it). See
+    # docs/hardware.md, "When the host dies", also for the external relay where there is none.
+    # watchdog:
+    #   timeout_s: 0.1          # no kick for this long: the device takes over (>= 4 loop periods)
 telemetry:
   path: /var/lib/rip-daemon/qnet.csv
 control:

@@ -15,6 +15,14 @@ semantics), an amplifier of configurable gain behind an enable line, and a "hand
 the pendulum from hanging to upright before the first tick and holds it there until the motor
 is driven (the pendulum is raised by hand on Quanser's labs, and balancing then takes over).
 
+The device also has a DAQmx watchdog timer (unless `FakeDevice(watchdog_timer=False)`, which is
+what a device without one, most likely the real ELVIS II, answers): a watchdog task started and
+then not reset within its timeout expires at that moment of the injected clock, puts its DO
+lines and AOs to their expiration states and holds them (writes to them fail with -200678, a
+reset with -200644) until the task is cleared. The timer is looked at on every RPC and by
+`poll_watchdogs()`, the device's own clock: a test that stopped calling (a dead host) calls it,
+and the program calls it from a thread every millisecond.
+
 Run as a program it serves on 127.0.0.1 in real time and prints `port N` once listening.
 """
 
@@ -70,6 +78,8 @@ class FakeDevice:
     analog_outputs: tuple[str, ...] = ("ao0", "ao1")
     digital_lines: tuple[str, ...] = tuple(f"port0/line{i}" for i in range(8))
     ao_range: tuple[float, float] = (-10.0, 10.0)
+    watchdog_timer: bool = True            # False: creating a watchdog task fails with -200662
+    ao_expiration_states: bool = True      # False: the watchdog can hold DO lines but not the AOs
 
     def qualified(self, names: tuple[str, ...]) -> list[str]:
         """Channel names with the device prefix, as DAQmx lists them."""
@@ -112,9 +122,10 @@ class QnetRig:
         self.ao: dict[str, float] = {}                 # AO volts per channel
         self.lines: dict[str, bool] = {}               # DO line levels
 
-    def advance(self) -> float:
-        """Integrate up to the clock's time with the motor voltage held; returns the plant time."""
-        target = self.clock() - self._t0
+    def advance(self, until: Optional[float] = None) -> float:
+        """Integrate up to the clock's time (or the clock time `until`) with the motor voltage
+        held; returns the plant time."""
+        target = (self.clock() if until is None else until) - self._t0
         h, f, x, t = self._h, self._dynamics.derivative, self.state, self.t
         v, held = self.motor_volts(), self.held
         while t + h <= target + 1e-12:
@@ -187,6 +198,11 @@ class _Task:
     zero: float = 0.0              # shaft angle when the counter started
     min_val: float = 0.0
     max_val: float = 0.0
+    timeout: float = 0.0           # a watchdog task ("wdt"): its timeout, s (-1: never)
+    last_reset: float = 0.0        # clock time of its start or last reset
+    expired: bool = False
+    expir_do: dict[str, bool] = field(default_factory=dict)     # line -> level on expiry
+    expir_ao: dict[str, float] = field(default_factory=dict)    # AO -> volts on expiry
 
 
 @dataclass
@@ -209,6 +225,7 @@ class Record:
     calls: collections.Counter = field(default_factory=collections.Counter)
     unimplemented: collections.Counter = field(default_factory=collections.Counter)
     cleared: list[str] = field(default_factory=list)
+    expiries: list[tuple[float, str]] = field(default_factory=list)   # (plant t, watchdog task)
 
 
 class _Servicer(pb_grpc.NiDAQmxServicer):
@@ -251,19 +268,8 @@ class _Servicer(pb_grpc.NiDAQmxServicer):
     def CreateTask(self, request, context):
         o = self._o
         with o.lock:
-            name = request.session_name
-            behavior = int(request.initialization_behavior)
-            if not name:
-                o.unnamed += 1
-                name = f"_unnamedTask<{o.unnamed}>"
-            exists = name in o.tasks
-            if behavior == session_pb2.SESSION_INITIALIZATION_BEHAVIOR_ATTACH_TO_EXISTING and not exists:
-                raise DaqmxFailure(DAQmxErrors.INVALID_TASK, f"No session named {name!r} exists on the server.")
-            if behavior == session_pb2.SESSION_INITIALIZATION_BEHAVIOR_INITIALIZE_NEW and exists:
-                raise DaqmxFailure(DAQmxErrors.DUPLICATE_TASK, f"A session named {name!r} already exists.")
-            if not exists:
-                o.tasks[name] = _Task(name)
-            return pb.CreateTaskResponse(task=session_pb2.Session(name=name), new_session_initialized=not exists)
+            task, new = o.session(request.session_name, request.initialization_behavior)
+            return pb.CreateTaskResponse(task=session_pb2.Session(name=task.name), new_session_initialized=new)
 
     def ClearTask(self, request, context):
         o = self._o
@@ -352,6 +358,7 @@ class _Servicer(pb_grpc.NiDAQmxServicer):
             task = o.task(request.task)
             if task.kind != "ao":
                 raise DaqmxFailure(DAQmxErrors.WRITE_NO_OUTPUT_CHANS_IN_TASK, "no analog output in this task")
+            o.check_not_held(task.channel)
             v = request.value
             if not (task.min_val <= v <= task.max_val) or not math.isfinite(v):
                 raise DaqmxFailure(DAQmxErrors.INVALID_AO_DATA_WRITE,
@@ -370,6 +377,7 @@ class _Servicer(pb_grpc.NiDAQmxServicer):
             task = o.task(request.task)
             if task.kind != "do":
                 raise DaqmxFailure(DAQmxErrors.WRITE_NO_OUTPUT_CHANS_IN_TASK, "no digital output in this task")
+            o.check_not_held(task.channel)
             if request.num_samps_per_chan != 1 or len(request.write_array) != 1:
                 raise DaqmxFailure(DAQmxErrors.INVALID_ATTRIBUTE_VALUE, "this server writes one sample of one line")
             level = request.write_array[0] != 0
@@ -379,15 +387,80 @@ class _Servicer(pb_grpc.NiDAQmxServicer):
             return pb.WriteDigitalLinesResponse(samps_per_chan_written=1)
 
 
+    # --- the watchdog timer ----------------------------------------------------------------
+    def CreateWatchdogTimerTaskEx(self, request, context):
+        o = self._o
+        with o.lock:
+            dev = o.device
+            if request.device_name != dev.name:
+                raise DaqmxFailure(DAQmxErrors.INVALID_DEVICE_ID,
+                                   f"Device identifier is invalid.\nDevice Specified: {request.device_name}")
+            if not dev.watchdog_timer:
+                raise DaqmxFailure(DAQmxErrors.WATCHDOG_TIMER_NOT_SUPPORTED,
+                                   f"Watchdog timer is not supported by this device.\nDevice: {dev.name}")
+            if not (request.timeout > 0 or request.timeout == -1):
+                raise DaqmxFailure(DAQmxErrors.WATCHDOG_TIMEOUT_OUT_OF_RANGE_AND_NOT_SPECIAL_VAL,
+                                   f"Watchdog timeout {request.timeout} is out of range")
+            task, new = o.session(request.session_name, request.initialization_behavior)
+            if new:
+                task.kind, task.channel, task.timeout = "wdt", dev.name, request.timeout
+            return pb.CreateWatchdogTimerTaskExResponse(task=session_pb2.Session(name=task.name),
+                                                        new_session_initialized=new)
+
+    def CfgWatchdogDOExpirStates(self, request, context):
+        o = self._o
+        levels = {pb.DIGITAL_LINE_STATE_LOW: False, pb.DIGITAL_LINE_STATE_HIGH: True}
+        with o.lock:
+            task = o.watchdog_task(request.task)
+            lines = o.expiration_channels(request.channel_names, o.device.digital_lines,
+                                          len(request.expir_state_array))
+            if any(state not in levels for state in request.expir_state_array):
+                raise DaqmxFailure(DAQmxErrors.INVALID_ATTRIBUTE_VALUE, "this server expires lines low or high")
+            task.expir_do.update((line, levels[state]) for line, state in zip(lines, request.expir_state_array))
+            return pb.CfgWatchdogDOExpirStatesResponse()
+
+    def CfgWatchdogAOExpirStates(self, request, context):
+        o = self._o
+        with o.lock:
+            task = o.watchdog_task(request.task)
+            if not o.device.ao_expiration_states:
+                raise DaqmxFailure(DAQmxErrors.ATTR_NOT_SUPPORTED, "Specified property is not supported by "
+                                   "the device or is not applicable to the task.\nProperty: AO expiration state")
+            outputs = o.expiration_channels(request.channel_names, o.device.analog_outputs,
+                                            len(request.expir_state_array))
+            lo, hi = o.device.ao_range
+            for kind, volts in zip(request.output_type_array, request.expir_state_array):
+                if kind != pb.WATCHDOG_AO_OUTPUT_TYPE_VOLTAGE or not lo <= volts <= hi:
+                    raise DaqmxFailure(DAQmxErrors.INVALID_ATTRIBUTE_VALUE,
+                                       f"this server expires AOs to a voltage within [{lo}, {hi}] V")
+            task.expir_ao.update(zip(outputs, request.expir_state_array))
+            return pb.CfgWatchdogAOExpirStatesResponse()
+
+    def ControlWatchdogTask(self, request, context):
+        o = self._o
+        with o.lock:
+            task = o.watchdog_task(request.task)
+            action = request.action_raw if request.WhichOneof("action_enum") == "action_raw" else request.action
+            if action != pb.WATCHDOG_CONTROL_ACTION_RESET_TIMER:
+                raise DaqmxFailure(DAQmxErrors.INVALID_ATTRIBUTE_VALUE, "this server only resets the timer")
+            if task.expired:
+                raise DaqmxFailure(DAQmxErrors.CANT_RESET_EXPIRED_WATCHDOG,
+                                   "The watchdog timer expired; it cannot be reset until the expiration is cleared.")
+            task.last_reset = o.rig.clock()
+            return pb.ControlWatchdogTaskResponse()
+
+
 IMPLEMENTED_RPCS: tuple[str, ...] = tuple(
     sorted(name for name in vars(_Servicer) if name[:1].isupper()))
 
 
 class _Recorder(grpc.ServerInterceptor):
-    """Counts every RPC the client makes, and the ones this server does not implement."""
+    """Counts every RPC the client makes, and the ones this server does not implement; lets the
+    device's watchdog timers look at the clock before each call is served."""
 
-    def __init__(self, record: Record) -> None:
+    def __init__(self, record: Record, poll: Callable[[], None]) -> None:
         self._record = record
+        self._poll = poll
 
     def intercept_service(self, continuation, handler_call_details):
         name = handler_call_details.method.rsplit("/", 1)[-1]
@@ -400,6 +473,7 @@ class _Recorder(grpc.ServerInterceptor):
         inner = handler.unary_unary
 
         def unary(request, context):
+            self._poll()
             try:
                 return inner(request, context)
             except DaqmxFailure as exc:  # NI's server: non-OK status, DAQmx code in `ni-error`
@@ -427,7 +501,7 @@ class NidaqmxTestServer:
         self.record = Record()
         self._release_stall = threading.Event()
         self._server = grpc.server(futures.ThreadPoolExecutor(max_workers=max_workers),
-                                   interceptors=(_Recorder(self.record),))
+                                   interceptors=(_Recorder(self.record, self.poll_watchdogs),))
         pb_grpc.add_NiDAQmxServicer_to_server(_Servicer(self), self._server)
         self._stopped = False
 
@@ -480,7 +554,78 @@ class NidaqmxTestServer:
                 return v
         return None
 
+    def ao_value(self, channel: Optional[str] = None) -> float:
+        """The voltage the AO `channel` (default the motor output) holds now: the device side."""
+        with self.lock:
+            return self.rig.ao.get(channel or self.rig.wiring.motor_output, 0.0)
+
+    def line_level(self, line: Optional[str] = None) -> bool:
+        """The level of DO `line` (default the enable line) now: the device side."""
+        with self.lock:
+            return self.rig.lines.get(line or self.rig.wiring.enable_line, False)
+
+    # ----- the device's watchdog timers ----------------------------------------------------
+    def poll_watchdogs(self) -> None:
+        """Expire every started watchdog not reset within its timeout, at the clock time it ran out:
+        the plant runs to that moment, then the lines and AOs go to their expiration states."""
+        with self.lock:
+            now = self.rig.clock()
+            for task in self.tasks.values():
+                if task.kind != "wdt" or not task.started or task.expired or task.timeout <= 0:
+                    continue
+                at = task.last_reset + task.timeout
+                if now >= at:
+                    self.rig.advance(until=at)
+                    task.expired = True
+                    self.rig.lines.update(task.expir_do)
+                    self.rig.ao.update(task.expir_ao)
+                    self.rig.outputs_changed()
+                    self.record.expiries.append((self.rig.t, task.name))
+
+    def check_not_held(self, channel: str) -> None:
+        """An expired watchdog holds its channels: a write to one fails as DAQmx's does."""
+        for task in self.tasks.values():
+            if task.expired and (channel in task.expir_do or channel in task.expir_ao):
+                raise DaqmxFailure(DAQmxErrors.WRITE_FAILED_BECAUSE_WATCHDOG_EXPIRED,
+                                   f"Write failed, because the watchdog timer expired.\nChannel: {channel}")
+
     # ----- helpers for the servicer ------------------------------------------------------
+    def session(self, name: str, behavior: int) -> tuple[_Task, bool]:
+        """The task a Create* call names (a new one, or attached to): (task, newly made)."""
+        if not name:
+            self.unnamed += 1
+            name = f"_unnamedTask<{self.unnamed}>"
+        exists = name in self.tasks
+        if behavior == session_pb2.SESSION_INITIALIZATION_BEHAVIOR_ATTACH_TO_EXISTING and not exists:
+            raise DaqmxFailure(DAQmxErrors.INVALID_TASK, f"No session named {name!r} exists on the server.")
+        if behavior == session_pb2.SESSION_INITIALIZATION_BEHAVIOR_INITIALIZE_NEW and exists:
+            raise DaqmxFailure(DAQmxErrors.DUPLICATE_TASK, f"A session named {name!r} already exists.")
+        if not exists:
+            self.tasks[name] = _Task(name)
+        return self.tasks[name], not exists
+
+    def watchdog_task(self, session: session_pb2.Session) -> _Task:
+        """The watchdog task a request names, or DAQmx's not-a-watchdog error."""
+        task = self.task(session)
+        if task.kind != "wdt":
+            raise DaqmxFailure(DAQmxErrors.ACTION_NOT_SUPPORTED_TASK_NOT_WATCHDOG,
+                               f"The task {task.name!r} is not a watchdog timer task.")
+        return task
+
+    def expiration_channels(self, names: str, valid: tuple[str, ...], count: int) -> list[str]:
+        """The physical channels of a Cfg*ExpirStates call, checked, one per state given."""
+        channels = [n.strip() for n in names.split(",") if n.strip()]
+        known = self.device.qualified(valid)
+        for channel in channels:
+            if channel not in known:
+                raise DaqmxFailure(DAQmxErrors.PHYSICAL_CHAN_DOES_NOT_EXIST,
+                                   f"Physical channel specified does not exist on this device.\n"
+                                   f"Physical Channel Name: {channel}\nPossible Values: {', '.join(known)}")
+        if len(channels) != count:
+            raise DaqmxFailure(DAQmxErrors.INVALID_ATTRIBUTE_VALUE, "one expiration state per channel")
+        return channels
+
+
     def task(self, session: session_pb2.Session) -> _Task:
         """The task a request names, or DAQmx's invalid-task error."""
         task = self.tasks.get(session.name)
@@ -514,6 +659,8 @@ class NidaqmxTestServer:
         if task.kind == "ci" and not task.started:
             self.rig.advance()
             task.zero = self.rig.shaft_angle(task.channel)
+        if task.kind == "wdt" and not task.started:
+            task.last_reset = self.rig.clock()   # the timer runs from its start
         task.started = True
 
     def counter_value(self, task: _Task) -> float:
@@ -561,6 +708,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     ap.add_argument("--arm-encoder-sign", type=int, choices=(1, -1), default=1)
     ap.add_argument("--pendulum-encoder-sign", type=int, choices=(1, -1), default=1)
     ap.add_argument("--no-enable-line", action="store_true")
+    ap.add_argument("--no-watchdog-timer", action="store_true", help="a device without a watchdog timer")
     ap.add_argument("--exit-on-stdin-eof", action="store_true",
                     help="also stop when stdin closes (for a parent process that holds a pipe)")
     args = ap.parse_args(argv)
@@ -568,8 +716,14 @@ def main(argv: Optional[list[str]] = None) -> int:
                        pendulum_encoder_sign=args.pendulum_encoder_sign,
                        enable_line=None if args.no_enable_line else RigWiring.enable_line)
     rig = QnetRig(time.monotonic, wiring=wiring, state=args.state, raise_to=args.raise_to)
-    server = NidaqmxTestServer(rig)
+    server = NidaqmxTestServer(rig, FakeDevice(watchdog_timer=not args.no_watchdog_timer))
     done = threading.Event()
+
+    def watchdog_clock() -> None:  # the device's timer runs whether or not the host calls
+        while not done.wait(0.001):
+            server.poll_watchdogs()
+
+    threading.Thread(target=watchdog_clock, daemon=True).start()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
     signal.signal(signal.SIGINT, lambda *_: done.set())
     if args.exit_on_stdin_eof:

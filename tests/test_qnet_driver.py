@@ -3,30 +3,34 @@
 The daemon's own session (design, controller, supervisor, loop) drives the QNET driver, which
 talks through nidaqmx's gRPC client to tests/nidaqmx_grpc_server.py, where the simulated
 pendulum lives. The loop's VirtualClock also paces the server's plant (lockstep), so the runs
-are deterministic and fast. Nothing above the server is mocked.
+are deterministic and fast. Nothing above the server is mocked. `safe-off`'s shortest path and
+the device's DAQmx watchdog are checked on the device side: the AO volts and line levels the
+server holds.
 """
 
 from __future__ import annotations
 
+import collections
 import math
 import os
 import subprocess
 import sys
 import threading
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Iterator, Optional
 
 import pytest
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the server module sits beside this file
 
-from nidaqmx_grpc_server import (IMPLEMENTED_RPCS, NidaqmxTestServer, QnetRig,  # noqa: E402
-                                 RigWiring)
+from nidaqmx_grpc_server import (IMPLEMENTED_RPCS, FakeDevice, NidaqmxTestServer,  # noqa: E402
+                                 QnetRig, RigWiring)
 
-from hal import DriverConfigError, DriverContext, DriverOpenError, create_driver  # noqa: E402
-from hal.qnet.config import GrpcConfig, QnetConfig  # noqa: E402
+from hal import DriverConfigError, DriverContext, DriverIOError, DriverOpenError, create_driver  # noqa: E402
+from hal.qnet.config import GrpcConfig, QnetConfig, WatchdogConfig  # noqa: E402
 from hal.qnet.driver import wrap_angle  # noqa: E402
 from rip_daemon.run.clock import VirtualClock  # noqa: E402
 from rip_daemon.config import Config, config_from_data, load_config  # noqa: E402
@@ -59,15 +63,24 @@ class Bench:
     server: NidaqmxTestServer
 
 
-@pytest.fixture
-def bench():
+@contextmanager
+def bench_on(device: FakeDevice) -> Iterator[Bench]:
     """A fake ELVIS with the pendulum hanging down; the hand raises it before the first tick."""
     clock = VirtualClock()
     rig = QnetRig(clock.now, wiring=WIRING, state=HANGING, raise_to=UPRIGHT)
-    server = NidaqmxTestServer(rig)
+    server = NidaqmxTestServer(rig, device)
     server.start()
-    yield Bench(clock, rig, server)
-    server.stop()
+    try:
+        yield Bench(clock, rig, server)
+    finally:
+        server.stop()
+
+
+@pytest.fixture
+def bench():
+    """The bench on the default fake device (which has a watchdog timer with AO expiration states)."""
+    with bench_on(FakeDevice()) as b:
+        yield b
 
 
 # Lockstep runs must not depend on wall time: the per-call deadline is set far above any stall of
@@ -141,7 +154,8 @@ def motor_writes(bench: Bench) -> list[tuple[float, float]]:
 
 # ----- balancing end to end ----------------------------------------------------------------------
 def test_balances_and_tracks_two_steps_through_the_grpc_client(bench: Bench) -> None:
-    session, changes = run(bench, 14.0)
+    # with the device's watchdog armed: kicked from the tick, it never expires while the loop runs
+    session, changes = run(bench, 14.0, config=qnet_config(bench.server.address, watchdog={"timeout_s": 0.1}))
     sup, loop = session.loop.supervisor, session.loop
     summary = loop.summary.as_dict()
     assert sup.falls == 0 and sup.first_fault is None, sup.first_fault
@@ -161,7 +175,10 @@ def test_balances_and_tracks_two_steps_through_the_grpc_client(bench: Bench) -> 
     assert calls["ReadCounterScalarF64"] == 2 * loop.ticks
     # one per tick but the final one (which is safe-off), two at open, one more at close
     assert calls["WriteAnalogScalarF64"] == (loop.ticks - 1) + 1 + 2 + 1
-    assert calls["StartTask"] == 4
+    assert calls["StartTask"] == 5   # two counters, the AO, the enable line, the watchdog
+    # the watchdog is kicked at most every timeout / 4 = 5 ticks: one RPC in five ticks, not one per tick
+    assert loop.ticks // 5 - 2 <= calls["ControlWatchdogTask"] <= loop.ticks // 5 + 1
+    assert bench.server.record.expiries == []
     # the server implements exactly the calls the driver makes through nidaqmx, no more, no fewer
     assert not bench.server.record.unimplemented
     assert set(calls) == set(IMPLEMENTED_RPCS)
@@ -210,14 +227,22 @@ def test_wrong_pendulum_sign_makes_it_fall(bench: Bench) -> None:
 
 
 # ----- signs and zero, as `rip-daemon probe` shows them ----------------------------------------------
-def open_driver(bench: Bench, section: Optional[dict] = None, grpc: Optional[dict] = None):
-    """The QNET driver on the bench, opened, with 0 V (what `probe` does)."""
+def qnet_driver(bench: Bench, section: Optional[dict] = None, grpc: Optional[dict] = None,
+                watchdog: Optional[float] = None):
+    """The QNET driver on the bench, not opened (`watchdog`: its timeout, s, to arm one)."""
     cfg = dict(QNET_SECTION, **(section or {}))
     cfg["output_range"] = tuple(cfg["output_range"])
     grpc = grpc or {"address": bench.server.address, "io_timeout_s": LENIENT_IO_S}
-    qnet = QnetConfig(**cfg, grpc=GrpcConfig(**grpc))
-    driver = create_driver("qnet", qnet, DriverContext(clock=bench.clock.now, voltage_limit=10.0,
-                                                       period_s=0.005))
+    qnet = QnetConfig(**cfg, grpc=GrpcConfig(**grpc),
+                      watchdog=WatchdogConfig(timeout_s=watchdog) if watchdog is not None else None)
+    return create_driver("qnet", qnet, DriverContext(clock=bench.clock.now, voltage_limit=10.0,
+                                                     period_s=0.005))
+
+
+def open_driver(bench: Bench, section: Optional[dict] = None, grpc: Optional[dict] = None,
+                watchdog: Optional[float] = None):
+    """The QNET driver on the bench, opened, with 0 V (what `probe` does)."""
+    driver = qnet_driver(bench, section, grpc, watchdog)
     driver.open()
     return driver
 
@@ -317,6 +342,8 @@ def test_without_grpc_and_without_the_runtime_the_error_says_so() -> None:
     assert "\n" not in message
     assert not session.driver.is_open
     session.driver.close()  # idempotent on a driver that never opened
+    with pytest.raises(DriverOpenError, match="NI-DAQmx runtime is not installed"):
+        session.driver.safe_off_minimal()  # safe-off's shortest path says the same
 
 
 _WITHOUT_GRPC_EXTRAS = """
@@ -420,6 +447,189 @@ def test_tasks_left_by_a_killed_run_are_taken_over_at_0_v(bench: Bench) -> None:
         second.close()
         first.close()                      # its tasks are gone: best effort, never raises
     assert bench.server.tasks == {}
+
+
+# ----- safe-off: the shortest path to 0 V (`rip-daemon safe-off`, ExecStopPost) -------------------------
+def crash_leaving(bench: Bench, motor: Optional[float] = None, enable: Optional[bool] = None) -> None:
+    """A run that "crashed": its AO (and enable) sessions made through nidaqmx's own gRPC client and
+    driven to `motor` volts (`enable`), then the client dropped without closing them."""
+    import grpc
+    import nidaqmx
+    from nidaqmx.grpc_session_options import GrpcSessionOptions, SessionInitializationBehavior
+    from nidaqmx.stream_writers import AnalogSingleChannelWriter, DigitalSingleChannelWriter
+    channel = grpc.insecure_channel(bench.server.address)
+
+    def task(role: str) -> Any:
+        name = f"rip-daemon-{role}"
+        return nidaqmx.Task(name, grpc_options=GrpcSessionOptions(
+            channel, name, initialization_behavior=SessionInitializationBehavior.INITIALIZE_SERVER_SESSION))
+
+    if motor is not None:
+        ao = task("motor")
+        ao.ao_channels.add_ao_voltage_chan(WIRING.motor_output, min_val=-5.0, max_val=5.0)
+        AnalogSingleChannelWriter(ao.out_stream, auto_start=True).write_one_sample(motor)
+    if enable is not None:
+        do = task("enable")
+        do.do_channels.add_do_chan(WIRING.enable_line)
+        DigitalSingleChannelWriter(do.out_stream, auto_start=True).write_one_sample_one_line(enable)
+    channel.close()  # the process is gone: no ClearTask, its sessions stay on the server
+
+
+NOT_ON_THE_SHORTEST_PATH = {"GetSystemInfoAttributeString", "GetDeviceAttributeString",
+                            "CreateCIAngEncoderChan", "ReadCounterScalarF64"}
+
+
+def test_safe_off_zeroes_an_ao_left_at_5_v_by_a_crashed_run(bench: Bench) -> None:
+    crash_leaving(bench, motor=5.0)
+    assert bench.server.ao_value() == 5.0 and "rip-daemon-motor" in bench.server.tasks
+    before = collections.Counter(bench.server.record.calls)
+    driver = qnet_driver(bench)
+    assert driver.safe_off_minimal() is True
+    assert bench.server.ao_value() == 0.0            # the device side, not what a client was told
+    assert "rip-daemon-motor" in bench.server.record.cleared
+    assert bench.server.tasks == {}                  # no stale session, and nothing of its own left
+    assert not driver.is_open
+    calls = bench.server.record.calls - before       # no device list, no counter channel or read
+    assert not NOT_ON_THE_SHORTEST_PATH & set(calls), calls
+    assert calls["CreateAOVoltageChan"] == 0         # the stale task took 0 V: no fresh one needed
+    assert driver.safe_off_minimal() is True         # idempotent: a fresh AO task this time
+    assert bench.server.ao_value() == 0.0 and bench.server.tasks == {}
+
+
+def test_safe_off_reaches_the_ao_when_a_counter_does_not_exist(bench: Bench) -> None:
+    bench.rig.ao[WIRING.motor_output] = 4.0          # the pin holds what an earlier run left on it
+    with pytest.raises(DriverOpenError, match="driver.qnet.pendulum_counter: 'ctr7'"):
+        open_driver(bench, {"pendulum_counter": "ctr7"})
+    assert bench.server.ao_value() == 4.0            # a full open checks the counters first
+    assert qnet_driver(bench, {"pendulum_counter": "ctr7"}).safe_off_minimal() is True
+    assert bench.server.ao_value() == 0.0
+    assert bench.server.tasks == {}
+
+
+@pytest.mark.parametrize("stale", [False, True], ids=["line-left-high", "stale-session-high"])
+def test_safe_off_ends_with_the_enable_line_low(bench: Bench, stale: bool) -> None:
+    if stale:
+        crash_leaving(bench, motor=2.0, enable=True)
+    else:
+        bench.rig.ao[WIRING.motor_output], bench.rig.lines[WIRING.enable_line] = 2.0, True
+    assert bench.server.line_level() is True and bench.rig.motor_volts() == 4.0
+    assert qnet_driver(bench).safe_off_minimal() is True
+    assert bench.server.line_level() is False and bench.server.ao_value() == 0.0
+    assert bench.rig.motor_volts() == 0.0 and bench.server.tasks == {}
+
+
+def test_safe_off_without_a_reachable_ao_is_an_open_error(bench: Bench) -> None:
+    bench.rig.lines[WIRING.enable_line] = True
+    with pytest.raises(DriverOpenError) as info:     # a wrong AO name: the enable line still goes low
+        qnet_driver(bench, {"motor_output": "ao3"}).safe_off_minimal()
+    assert "Dev1/ao3" in str(info.value) and "\n" not in str(info.value)
+    assert bench.server.line_level() is False and bench.server.tasks == {}
+    address = bench.server.address
+    bench.server.stop()
+    with pytest.raises(DriverOpenError, match="cannot reach the NI gRPC Device Server"):
+        qnet_driver(bench, grpc={"address": address, "open_timeout_s": 0.5}).safe_off_minimal()
+
+
+# ----- the device's DAQmx watchdog: a stop when the host dies -------------------------------------------
+ARMED = "daqmx watchdog 100 ms: enable line port0/line3 -> low, ao1 -> 0 V"
+
+
+def drive(bench: Bench, driver: Any, volts: float, seconds: float) -> None:
+    """Ticks of the loop: read, write `volts`, every 5 ms of the virtual clock."""
+    for _ in range(round(seconds / 0.005)):
+        bench.clock.advance(0.005)
+        driver.read()
+        driver.write(volts)
+
+
+def host_dies(bench: Bench, seconds: float = 0.3) -> float:
+    """Nothing is written or closed any more; the device's own timer runs on. Returns the time of death."""
+    died = bench.clock.now()
+    bench.clock.advance(seconds)
+    bench.server.poll_watchdogs()
+    return died
+
+
+def test_watchdog_stops_the_motor_when_the_host_dies(bench: Bench) -> None:
+    driver = open_driver(bench, watchdog=0.1)
+    assert driver.protections == (ARMED,) and driver.warnings == ()
+    assert f"qnet: armed {ARMED}" in driver.messages
+    drive(bench, driver, 6.0, 1.0)
+    assert bench.server.record.expiries == [] and bench.rig.motor_volts() == 6.0
+    assert 38 <= bench.server.record.calls["ControlWatchdogTask"] <= 41  # every 25 ms over 1 s
+    died = host_dies(bench)
+    ((t, name),) = bench.server.record.expiries
+    assert name == "rip-daemon-watchdog" and died + 0.1 - 0.025 - 1e-9 <= t <= died + 0.1 + 1e-9
+    assert bench.server.line_level() is False and bench.server.ao_value() == 0.0
+    assert bench.rig.motor_volts() == 0.0
+    with pytest.raises(DriverIOError, match="watchdog expired"):
+        driver.write(6.0)                        # the device holds its outputs: nothing drives it again
+    with pytest.raises(DriverIOError, match="watchdog expired"):
+        driver.write(6.0)                        # nor on a later try
+    assert driver.write(0.0) == 0.0              # 0 V is what it holds: confirmed, not an error
+    driver.read()                                # and the encoders still read (what `probe` needs)
+    assert bench.server.ao_value() == 0.0 and driver.protections == (ARMED + " (expired: holding)",)
+    # ExecStopPost's safe-off takes over: the expired watchdog is cleared, the outputs zeroed
+    assert qnet_driver(bench).safe_off_minimal() is True
+    assert "rip-daemon-watchdog" in bench.server.record.cleared
+    assert set(bench.server.tasks) == {"rip-daemon-arm", "rip-daemon-pendulum"}  # sensors: left alone
+    assert bench.server.line_level() is False and bench.server.ao_value() == 0.0
+    driver.close()                               # the dead run's handles: best effort, never raises
+    assert bench.server.tasks == {}
+
+
+def test_watchdog_is_cleared_at_close(bench: Bench) -> None:
+    driver = open_driver(bench, watchdog=0.1)
+    drive(bench, driver, 3.0, 0.1)
+    driver.close()
+    assert driver.protections == ()
+    assert "rip-daemon-watchdog" in bench.server.record.cleared and bench.server.tasks == {}
+    host_dies(bench)
+    assert bench.server.record.expiries == []    # nothing left to expire after a clean stop
+
+
+def test_a_device_without_a_watchdog_timer_runs_without_one_and_says_so() -> None:
+    with bench_on(FakeDevice(watchdog_timer=False)) as b:
+        driver = open_driver(b, watchdog=0.1)
+        try:
+            assert driver.protections == ()
+            (warning,) = driver.warnings
+            assert "driver.qnet.watchdog" in warning and "-200662" in warning and "\n" not in warning
+            drive(b, driver, 3.0, 0.5)           # a working driver, just without the device-side stop
+            assert b.rig.motor_volts() == 3.0
+            calls = b.server.record.calls
+            assert calls["CreateWatchdogTimerTaskEx"] == 1 and "ControlWatchdogTask" not in calls
+        finally:
+            driver.close()
+        assert b.server.tasks == {} and b.server.ao_value() == 0.0
+
+
+def test_a_watchdog_without_ao_expiration_states_still_drops_the_enable_line() -> None:
+    with bench_on(FakeDevice(ao_expiration_states=False)) as b:
+        driver = open_driver(b, watchdog=0.1)
+        assert driver.protections == ("daqmx watchdog 100 ms: enable line port0/line3 -> low",)
+        (warning,) = driver.warnings
+        assert "cannot set ao1 to 0 V on expiry" in warning
+        drive(b, driver, 6.0, 0.2)
+        host_dies(b)
+        assert b.server.line_level() is False and b.rig.motor_volts() == 0.0
+        assert b.server.ao_value() == 3.0        # the AO itself keeps its value: the amplifier is off
+        driver.close()                           # 0 V still reaches the AO; the line stays held low
+        assert b.server.ao_value() == 0.0 and b.server.tasks == {}
+        bare = open_driver(b, {"enable_line": None}, watchdog=0.1)   # and no enable line to drop
+        try:
+            assert bare.protections == () and "nothing the watchdog could stop" in bare.warnings[-1]
+            assert "rip-daemon-watchdog" not in b.server.tasks       # the unarmed task is cleared
+        finally:
+            bare.close()
+
+
+def test_watchdog_shorter_than_four_periods_is_a_config_error(bench: Bench) -> None:
+    with pytest.raises(DriverConfigError, match="driver.qnet.watchdog.timeout_s: 0.01 s is under 4 loop"):
+        qnet_driver(bench, watchdog=0.01)
+    config = qnet_config(bench.server.address, watchdog={})    # `watchdog: {}` arms the default
+    assert config.driver.settings.watchdog == WatchdogConfig(timeout_s=0.1)
+    assert qnet_config(bench.server.address).driver.settings.watchdog is None   # off unless set
 
 
 # ----- small pieces ---------------------------------------------------------------------------------

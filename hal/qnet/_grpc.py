@@ -3,7 +3,8 @@
 nidaqmx's gRPC client calls its stubs without a timeout, so a server that stops answering would
 block the control loop forever. The channel built here puts a deadline on every unary call that
 has none; the driver shortens it once the loop runs, so a dead link is a fault within a few
-periods. Imported only when `driver.qnet.grpc` is set (it needs grpcio).
+periods. `Sessions` makes nidaqmx's session options on that channel. Imported only when
+`driver.qnet.grpc` is set (it needs grpcio).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import collections
 
 import grpc
+from nidaqmx.grpc_session_options import GrpcSessionOptions, SessionInitializationBehavior
 
 _CallDetails = collections.namedtuple(
     "_CallDetails", ("method", "timeout", "metadata", "credentials", "wait_for_ready", "compression"))
@@ -52,3 +54,24 @@ def open_channel(address: str, timeout_s: float) -> tuple[grpc.Channel, grpc.Cha
 
 LINK_LOST_CODES = frozenset({grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.DEADLINE_EXCEEDED,
                              grpc.StatusCode.CANCELLED})
+
+
+class Sessions:
+    """nidaqmx GrpcSessionOptions on one channel: a task's session name must equal its task name."""
+
+    def __init__(self, channel: grpc.Channel) -> None:
+        self._channel = channel
+
+    def plain(self) -> GrpcSessionOptions:
+        """Options for System and Device queries, which open no session."""
+        return GrpcSessionOptions(self._channel, "")
+
+    def initialize(self, name: str) -> GrpcSessionOptions:
+        """Options that require a new session `name` on the server."""
+        return GrpcSessionOptions(self._channel, name,
+                                  initialization_behavior=SessionInitializationBehavior.INITIALIZE_SERVER_SESSION)
+
+    def attach(self, name: str) -> GrpcSessionOptions:
+        """Options that only attach to an existing session `name`."""
+        return GrpcSessionOptions(self._channel, name,
+                                  initialization_behavior=SessionInitializationBehavior.ATTACH_TO_SERVER_SESSION)
