@@ -16,8 +16,11 @@ runs the whole 40-s schedule from there.
   VirtualClock: fast and deterministic motion; the I/O times are still wall time.
 
 Reported: the wall time of each tick's driver.read + driver.write (p50, p99, max; also each
-alone), the bytes on the wire per tick both ways, and the share of the loop period those
-bytes take at the configured baud rate (10 bits a byte, 8N1). A pty moves bytes at memory speed,
+alone; the write includes the low-rate health read that follows it on some ticks: the error
+status every 50 ms, the main battery every 200 ms), the bytes on the wire per tick both ways
+(health reads included, averaged over the ticks), the health reads made and put off (`link`
+`spare`, `spare_skipped`), and the share of the loop period those bytes take at the configured
+baud rate (10 bits a byte, 8N1). A pty moves bytes at memory speed,
 so the measured I/O time is the software path (pyserial, the kernel's tty layer, the emulator's
 Python), not the UART or USB time; the wire share is what the bytes would cost on the real link.
 
@@ -256,9 +259,10 @@ def run(duration_s: float, realtime: bool, *, apply_rt: bool = False,
         "max_failed_ticks": rc.max_failed_ticks,
         "budgets_us": {"read": rc.read_budget * config.period_s * 1e6, "write": rc.write_budget * config.period_s * 1e6}, "period_s": config.period_s, "baudrate": rc.baudrate,
         "io_us_per_tick": _percentiles(timer.tick_us),
+        # over budget: a read past read_budget, or read + write (+ a health read) past both budgets
         "ticks_over_budget": sum(1 for r, w in zip(timer.read_us, timer.write_us)
                                  if r > rc.read_budget * config.period_s * 1e6
-                                 or w > rc.write_budget * config.period_s * 1e6),
+                                 or r + w > (rc.read_budget + rc.write_budget) * config.period_s * 1e6),
         "read_us": _percentiles(timer.read_us),
         "write_us": _percentiles(timer.write_us),
         "bytes_per_tick": {"host_to_device": round(out_b, 3), "device_to_host": round(in_b, 3),
@@ -266,7 +270,8 @@ def run(duration_s: float, realtime: bool, *, apply_rt: bool = False,
         "wire_us_per_tick_at_baud": round(wire_s * 1e6, 1),
         "wire_share_of_period": round(wire_s / config.period_s, 4),
         "link": {k: getattr(stats1, k) - getattr(stats0, k) for k in
-                 ("retries", "crc_errors", "incomplete", "failed_reads", "failed_writes")},
+                 ("retries", "crc_errors", "incomplete", "failed_reads", "failed_writes", "spare",
+                  "spare_skipped")},
         "overruns": loop.overruns,
         "latency_us": {"p50": loop.latency.percentile(50), "p99": loop.latency.percentile(99),
                        "max": loop.latency.max},

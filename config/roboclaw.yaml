@@ -63,6 +63,12 @@ driver:
     max_failed_ticks: 3       # consecutive ticks without a valid reply (or ack) before a fault
     read_budget: 0.5          # share of the 5 ms period one encoder read may take, retries included
     write_budget: 0.3         # share of the period one duty write may take
+    # Health, read while running, one read at most a tick, after the duty write, in what is left
+    # of that tick's read + write budgets (docs/hardware.md, "Health"):
+    status_period_ms: 50      # the error status (command 90); an error bit (E-stop, M1 over-current,
+                              # temperature, logic/main battery limits) is a fault within 0.25 s (5..150)
+    battery_period_ms: 200    # the main battery (command 24): the duty follows it (unused with supply_voltage)
+    status_width: auto        # command 90's word: 32 (current firmware) or 16 bits (older); auto: from the reply
 telemetry:
   path: /var/lib/rip-daemon/roboclaw.csv
 control:

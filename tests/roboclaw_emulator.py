@@ -13,8 +13,14 @@ deterministic, with time.monotonic it runs in real time. The encoders count like
 ones: EN1 from the arm angle, EN2 from the pendulum angle measured from hanging down (when
 `pendulum_zero` is "down"), each with its own polarity, and the motor has a polarity too.
 
-Fault knobs (thread-safe): corrupt_replies(n), corrupt_requests(n), drop_replies(n),
-stop_answering() / resume(), vanish() (closes the master mid-run: the port disappears).
+It answers the error status (command 90: a 32-bit word, or 16-bit with `status_width=16`, set
+from a test with set_status) and reads back the serial timeout (command 15); set_battery changes
+the main battery (command 24 and the volts a duty gives the motor) mid-run.
+
+Fault knobs (thread-safe): corrupt_replies(n), corrupt_requests(n), drop_replies(n), late_acks(n),
+stop_answering(commands) (all, or only the given read commands, e.g. the encoders) / resume(),
+ignore_serial_timeout() (command 14 acknowledged but not kept: what firmware without it does),
+vanish() (closes the master mid-run: the port disappears).
 
 As a separate process, the way the device is separate hardware on the bench (its own GIL, its own
 scheduling), on the wall clock:
@@ -53,6 +59,8 @@ from furuta import FurutaParameters
 PACKET_GAP_S = 0.010          # the device discards a packet with a longer gap between bytes
 POLL_S = 0.002                # how often the thread looks at the serial timeout without traffic
 INFINITE = 1 << 62
+MAX_SUPPLY_V = 60.0           # the simulated motor takes any battery set_battery gives it, up to this
+ENCODER_READS = frozenset({p.CMD_READ_ENCODERS, p.CMD_READ_ENCODER_M1, p.CMD_READ_ENCODER_M2})
 
 
 @dataclass
@@ -77,7 +85,7 @@ class RoboclawEmulator:
                  sim: Optional[SimConfig] = None, period_s: float = 0.005, address: int = 128,
                  battery_volts: float = 12.0, counts_per_rev: int = 2048, arm_polarity: int = 1,
                  pendulum_polarity: int = 1, motor_polarity: int = 1, pendulum_zero: str = "down",
-                 version: str = "USB Roboclaw 2x7a v4.2.8 (emulated)") -> None:
+                 version: str = "USB Roboclaw 2x7a v4.2.8 (emulated)", status_width: int = 32) -> None:
         self.clock = clock
         self.address = address
         self.battery_volts = battery_volts
@@ -91,10 +99,12 @@ class RoboclawEmulator:
         self.duty = 0                                  # what M1 is driven with now
         self.duty_commands: list[tuple[float, int]] = []   # (clock, duty) of every valid command 32
         self.serial_timeout_units = 0
+        self.status = 0                                # command 90's word (set_status)
+        self.status_width = status_width
         self._lock = threading.RLock()
         sim = sim or SimConfig()
         self._sim = SimDriver(dataclasses.replace(sim, plant=sim.plant or plant or FurutaParameters()), DriverContext(
-            clock=clock, voltage_limit=max(battery_volts, 1e-9), period_s=period_s))
+            clock=clock, voltage_limit=MAX_SUPPLY_V, period_s=period_s))
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
         self.path = os.ttyname(self._slave)
@@ -112,6 +122,8 @@ class RoboclawEmulator:
         self._late_acks = 0
         self._held_ack = b""
         self._silent = False
+        self._muted: frozenset[int] = frozenset()
+        self._ignore_timeout = False
 
     # ----- lifecycle -------------------------------------------------------------------
     def start(self) -> "RoboclawEmulator":
@@ -163,17 +175,40 @@ class RoboclawEmulator:
         with self._lock:
             self._late_acks = n
 
-    def stop_answering(self) -> None:
-        """Keep executing commands (the watchdog still sees traffic) but never reply."""
+    def stop_answering(self, commands: Optional[frozenset[int] | set[int]] = None) -> None:
+        """Keep executing commands (the watchdog still sees traffic) but never reply; with `commands`,
+        only those read commands go unanswered (e.g. ENCODER_READS: the encoder reads time out)."""
         with self._lock:
-            self._silent = True
+            if commands is None:
+                self._silent = True
+            else:
+                self._muted = frozenset(commands)
+
+    def ignore_serial_timeout(self) -> None:
+        """Acknowledge command 14 but keep the timeout it had (command 15 reads that back)."""
+        with self._lock:
+            self._ignore_timeout = True
 
     def resume(self) -> None:
         """Undo every fault knob."""
         with self._lock:
-            self._silent = False
+            self._silent = self._ignore_timeout = False
+            self._muted = frozenset()
             self._corrupt_replies = self._corrupt_requests = self._drop_replies = 0
             self._late_acks = 0
+
+    # ----- the device's own state ----------------------------------------------------------
+    def set_status(self, word: int) -> None:
+        """What command 90 reports from now on (bits of protocol.STATUS_BITS[status_width])."""
+        with self._lock:
+            self.status = word
+
+    def set_battery(self, volts: float) -> None:
+        """The main battery from now on: command 24 reads it, and the motor gets duty / 32767 of it."""
+        with self._lock:
+            self._sim.read()  # integrate up to now with the old voltage
+            self.battery_volts = volts
+            self._sim.write(self.motor_polarity * self.duty / p.DUTY_MAX * volts)
 
     def vanish(self) -> None:
         """Unplug: the serving thread closes the master (and its slave copy) and exits."""
@@ -288,6 +323,9 @@ class RoboclawEmulator:
                 self.counters.discarded_bytes += 2  # a corrupted command: nothing the device knows
                 return True
             self._valid(command)
+            if command in self._muted:
+                self.counters.dropped += 1
+                return True
             self._send(p.reply_packet(self.address, command, self._read_data(command)))
             return True
         del buf[:2]  # unknown command: dropped
@@ -310,7 +348,7 @@ class RoboclawEmulator:
             duty = p.parse_duty(data)
             self.duty_commands.append((self.clock(), duty))
             self.set_duty(max(-p.DUTY_MAX, min(p.DUTY_MAX, duty)))
-        elif command == p.CMD_SET_SERIAL_TIMEOUT:
+        elif command == p.CMD_SET_SERIAL_TIMEOUT and not self._ignore_timeout:
             self.serial_timeout_units = data[0]
 
     def _read_data(self, command: int) -> bytes:
@@ -323,7 +361,9 @@ class RoboclawEmulator:
         if command == p.CMD_READ_VERSION:
             return p.version_reply_data(self.version)
         if command == p.CMD_READ_SERIAL_TIMEOUT:
-            return bytes((self.serial_timeout_units,))
+            return p.serial_timeout_reply_data(self.serial_timeout_units)
+        if command == p.CMD_READ_STATUS:
+            return p.status_reply_data(self.status, self.status_width)
         raise AssertionError(f"no reply data for command {command}")
 
     def _send(self, reply: bytes) -> None:

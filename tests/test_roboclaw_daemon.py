@@ -75,7 +75,19 @@ def test_daemon_balances_through_the_roboclaw_and_leaves_zero_duty(tmp_path, emu
     device = finish()
     assert daemon.returncode == 0, err
     assert device.get("last_duty") == 0, device
+    packets = device["counters"]["packets"]            # the health reads went on while it ran
+    assert packets[str(90)] > 10 and packets[str(24)] > 2 and packets[str(15)] == 1, packets
     rows = telemetry(tmp_path)
     assert len(rows) == stopped_event(err)["ticks"]
     assert rows[-1]["state"] == "stopped" and float(rows[-1]["u"]) == 0.0
     assert any(abs(float(r["u"])) > 0 for r in rows[:-1]), "it never drove the motor"
+
+
+def test_safe_off_sends_duty_0_and_rearms_the_timeout_reading_nothing(tmp_path, emulator):
+    """`rip-daemon safe-off` (systemd's ExecStopPost): the shortest path to 0 V on the device."""
+    port, finish = emulator
+    done = cli("safe-off", "--config", str(roboclaw_config(tmp_path, port)))
+    device = finish()
+    assert done.returncode == 0, done.stderr
+    assert device.get("last_duty") == 0, device
+    assert set(device["counters"]["packets"]) == {"32", "14"}, device   # no version, status, battery, encoders

@@ -27,7 +27,7 @@ from hal.sim.config import SimConfig
 from rip_daemon.run.clock import VirtualClock
 from rip_daemon.config import Config, DriverConfig, load_config
 from rip_daemon.run.session import Session, build_session, design_from_config
-from tests.roboclaw_emulator import RoboclawEmulator
+from tests.roboclaw_emulator import ENCODER_READS, RoboclawEmulator
 
 REPO = Path(__file__).resolve().parent.parent
 ROBOCLAW_YAML = REPO / "config" / "roboclaw.yaml"
@@ -87,14 +87,15 @@ def make_rig():
     rigs: list[Rig] = []
 
     def make(*, sim: SimConfig = SimConfig(initial_state=UPRIGHT), battery: float = 12.0,
-             polarity: tuple[int, int, int] = (1, 1, 1), pendulum_zero: str = "down",
+             polarity: tuple[int, int, int] = (1, 1, 1), pendulum_zero: str = "down", status_width: int = 32,
              **driver_changes) -> Rig:
         base = load_config(ROBOCLAW_YAML)
         clock = VirtualClock()
         arm, pendulum, motor = polarity
         emulator = RoboclawEmulator(clock.now, plant=base.plant, sim=sim, period_s=base.period_s,
                                     battery_volts=battery, arm_polarity=arm, pendulum_polarity=pendulum,
-                                    motor_polarity=motor, pendulum_zero=pendulum_zero).start()
+                                    motor_polarity=motor, pendulum_zero=pendulum_zero,
+                                    status_width=status_width).start()
         changes = {"port": emulator.path, "arm_sign": arm, "pendulum_sign": pendulum, "motor_sign": motor,
                    "pendulum_zero": pendulum_zero, **LOCKSTEP_BUDGETS, **driver_changes}
         settings = dataclasses.replace(base.driver.settings, **changes)
@@ -184,10 +185,13 @@ def test_open_arms_the_timeout_reads_version_and_battery(make_rig) -> None:
         assert drv.warnings == ()   # 12 V supply for a 10 V limit; budgets within the period
         assert drv.low_latency is False  # a pty has no ASYNC_LOW_LATENCY: noted, not fatal
         assert emu.counters.packets[p.CMD_READ_MAIN_BATTERY] == 1
+        assert emu.counters.packets[p.CMD_READ_SERIAL_TIMEOUT] == 1      # read back
+        assert emu.counters.packets[p.CMD_READ_STATUS] == 1 and drv.status_width == 32
         assert emu.last_duty_command == 0
+        assert drv.protections == ("roboclaw serial timeout 300 ms: the device stops M1 when commands stop",)
     finally:
         drv.close()
-    assert not drv.port_open
+    assert not drv.port_open and drv.protections == ()
 
 
 def test_a_supply_below_the_voltage_limit_is_a_warning_and_saturates(make_rig) -> None:
@@ -418,7 +422,7 @@ def test_the_device_timeout_stops_the_motor_when_the_host_goes_quiet(make_rig) -
         rig.clock.advance(0.02)               # 110 ms without a packet
         assert emu.wait_for(lambda: emu.duty == 0)
         assert emu.counters.timeouts == 1 and emu.motor_volts == 0.0
-        assert drv.last_written == 5.0        # the host did not do it: the device did
+        assert drv.last_written == pytest.approx(5.0, abs=12.0 / 32767)  # still 5 V (one duty step): the device cut it, not the host
         drv.read()                            # the link still works afterwards
     finally:
         drv.close()
@@ -495,3 +499,202 @@ def test_a_late_write_acknowledgement_in_front_of_the_encoder_reply_is_recognise
     stats = session.driver.stats
     assert stats.stale_acks == 1
     assert stats.failed_writes == 1 and stats.failed_reads == 0 and stats.crc_errors == 0
+
+
+# ----- the shortest path to 0 V (safe-off, ExecStopPost) -----------------------------------
+def test_safe_off_minimal_cuts_the_motor_when_the_encoders_go_unanswered(make_rig) -> None:
+    """The device runs M1 (a crashed daemon left it so) and no longer answers encoder reads: the
+    minimal safe-off sends duty 0 and re-arms the serial timeout, and reads nothing at all."""
+    rig = make_rig(sim=SimConfig(initial_state=(0.0, math.pi, 0.0, 0.0)))
+    emu = rig.emulator
+    emu.set_duty(8000)
+    emu.stop_answering(ENCODER_READS)
+    drv = rig.driver()
+    assert drv.protections == ()
+    assert drv.safe_off_minimal() is True
+    assert emu.duty == 0 and emu.last_duty_command == 0 and emu.motor_volts == 0.0   # the device side
+    assert emu.serial_timeout_units == 1
+    assert set(emu.counters.packets) == {p.CMD_DRIVE_M1_DUTY, p.CMD_SET_SERIAL_TIMEOUT}  # no version, battery, encoders
+    assert drv.protections == ("roboclaw serial timeout 100 ms: the device stops M1 when commands stop",)
+    assert not drv.is_open and not drv.port_open
+    with pytest.raises(DriverOpenError, match=r"no reply to the encoders \(command 78\)"):
+        drv.open()                            # what a full open would have done: fail on the encoders
+
+
+def test_safe_off_minimal_is_false_when_duty_0_is_not_acknowledged(make_rig) -> None:
+    rig = make_rig()
+    rig.emulator.stop_answering()
+    drv = rig.driver()
+    assert drv.safe_off_minimal() is False
+    assert drv.protections == () and not drv.port_open
+
+
+def test_safe_off_minimal_without_the_port_is_an_open_error(tmp_path, make_rig) -> None:
+    rig = make_rig(port=str(tmp_path / "ttyACM7"))
+    with pytest.raises(DriverOpenError, match=r"serial port .*ttyACM7 does not exist"):
+        rig.driver().safe_off_minimal()
+
+
+def test_a_device_that_ignores_the_serial_timeout_is_refused_at_open(make_rig) -> None:
+    rig = make_rig()
+    rig.emulator.ignore_serial_timeout()
+    drv = rig.driver()
+    with pytest.raises(DriverOpenError, match=r"the serial timeout did not take on .*: command 14 sent 1 "
+                                              r"\(100 ms\), command 15 reads back 0 \(off\)"):
+        drv.open()
+    assert not drv.is_open and not drv.port_open and drv.protections == ()
+    assert rig.emulator.counters.packets[p.CMD_READ_SERIAL_TIMEOUT] >= 1
+    assert rig.emulator.last_duty_command is None        # never driven
+
+
+# ----- health: the error status (command 90) and the main battery (command 24) -------------
+ESTOP_AND_M1_OVERCURRENT = 0x00010001
+
+
+def test_an_error_bit_at_open_is_refused(make_rig) -> None:
+    rig = make_rig()
+    rig.emulator.set_status(0x00000001)
+    with pytest.raises(DriverOpenError, match=r"reports error status 0x00000001: E-stop \(clear the cause"):
+        rig.driver().open()
+
+
+def test_an_e_stop_mid_run_is_a_fault_within_a_quarter_second_with_duty_0_on_the_wire(make_rig) -> None:
+    rig = make_rig()
+    emu = rig.emulator
+    session = rig.session(services=(At(1.0, lambda: emu.set_status(ESTOP_AND_M1_OVERCURRENT)),))
+    run(session, 2.0)
+    first = session.loop.supervisor.first_fault
+    assert first == ("driver error: roboclaw driver: device error status 0x00010001: E-stop, M1 over-current; "
+                     "0 V sent and acknowledged"), first
+    (t_fault,) = rig.fault_times()
+    assert 1.0 < t_fault <= 1.25
+    duties = [(t, d) for t, d in emu.duty_commands if t >= 1.0]
+    assert any(d != 0 for t, d in duties if t < t_fault)          # it was driving when the bit came
+    assert [d for t, d in duties if t == t_fault][-1] == 0              # the tick that found it cut it
+    assert all(d == 0 for t, d in duties if t > t_fault)
+    assert emu.duty == 0 and emu.motor_volts == 0.0
+    assert session.driver.lost_reason is None                     # the link was fine: the device was not
+
+
+def test_a_16_bit_status_is_told_apart_and_an_error_latches_at_0_v(make_rig) -> None:
+    """Older firmware: a 16-bit word with the older layout (E-stop is 0x0004 there)."""
+    rig = make_rig(status_width=16, sim=SimConfig(initial_state=(0.0, math.pi, 0.0, 0.0)))
+    emu = rig.emulator
+    drv = rig.driver()
+    drv.open()
+    try:
+        assert drv.status_width == 16
+        drv.write(2.0)
+        emu.set_status(0x0004)
+        rig.clock.advance(0.06)               # the status read is due (every 50 ms)
+        drv.read()
+        with pytest.raises(DriverIOError, match=r"device error status 0x0004: E-stop; 0 V sent and acknowledged"):
+            drv.write(2.0)
+        assert emu.duty == 0 and emu.last_duty_command == 0
+        with pytest.raises(DriverIOError, match="E-stop"):
+            drv.write(3.0)                    # latched: never driven again
+        assert emu.duty == 0
+        assert drv.write(0.0) == 0.0 and drv.safe_off() is True
+        drv.read()                            # reported once: the angles still come
+    finally:
+        drv.close()
+
+
+def test_an_error_found_by_a_0_v_write_is_raised_by_the_next_read(make_rig) -> None:
+    rig = make_rig()
+    drv = rig.driver()
+    drv.open()
+    try:
+        rig.emulator.set_status(0x00000020)
+        rig.clock.advance(0.06)
+        drv.read()
+        assert drv.write(0.0) == 0.0          # no raise: safe_off must stay true
+        with pytest.raises(DriverIOError, match=r"0x00000020: logic battery low error; 0 V sent and acknowledged"):
+            drv.read()
+        drv.read()
+        assert drv.safe_off() is True
+    finally:
+        drv.close()
+
+
+def test_status_warnings_are_logged_not_a_fault(make_rig, caplog) -> None:
+    rig = make_rig()
+    session = rig.session(services=(At(1.0, lambda: rig.emulator.set_status(0x00100000)),))
+    with caplog.at_level("WARNING", logger="hal.roboclaw"):
+        run(session, 1.5)
+    assert session.loop.supervisor.first_fault is None, rig.changes
+    assert session.driver.status == 0x00100000
+    assert any("0x00100000: temperature warning (not a fault)" in r.getMessage() for r in caplog.records)
+
+
+def test_an_unreadable_status_is_a_fault_within_a_quarter_second(make_rig) -> None:
+    rig = make_rig()
+    session = rig.session(services=(At(1.0, lambda: rig.emulator.stop_answering({p.CMD_READ_STATUS})),))
+    run(session, 2.0)
+    first = session.loop.supervisor.first_fault
+    assert first is not None and "no valid error status (command 90) from" in first, first
+    assert "the device's error state is unknown; 0 V sent and acknowledged" in first
+    (t_fault,) = rig.fault_times()
+    assert 1.0 < t_fault <= 1.25
+    assert rig.emulator.duty == 0
+
+
+def test_health_reads_run_at_their_rates_at_most_one_a_tick(make_rig) -> None:
+    rig = make_rig()
+    session = rig.session()
+    link = session.driver._link
+    ticks: list[float] = []
+    spare = link.spare_exchange
+
+    def counted(request: bytes, reply_len: int):
+        ticks.append(rig.clock.now())
+        return spare(request, reply_len)
+
+    link.spare_exchange = counted
+    run(session, 2.0)
+    assert session.loop.supervisor.first_fault is None, rig.changes
+    packets = rig.emulator.counters.packets
+    assert packets[p.CMD_READ_STATUS] - 1 == pytest.approx(2.0 / 0.050, abs=1)      # + 1 at open
+    assert packets[p.CMD_READ_MAIN_BATTERY] - 1 == pytest.approx(2.0 / 0.200, abs=1)
+    assert len(ticks) == len(set(ticks)) == session.driver.stats.spare              # never two in a tick
+    assert session.driver.stats.spare_skipped == 0
+
+
+def test_a_battery_drop_changes_the_duty_for_the_same_voltage(make_rig) -> None:
+    rig = make_rig(sim=SimConfig(initial_state=(0.0, math.pi, 0.0, 0.0)))   # hanging: safe to drive
+    emu = rig.emulator
+    drv = rig.driver()
+    drv.open()
+    try:
+        assert drv.write(6.0) == pytest.approx(6.0, abs=12.0 / 32767)
+        assert emu.duty == round(6.0 / 12.0 * 32767)
+        emu.set_battery(10.0)
+        for _ in range(100):                  # ticks until the battery is read again (every 200 ms)
+            rig.clock.advance(PERIOD)
+            drv.read()
+            drv.write(6.0)
+            if emu.counters.packets[p.CMD_READ_MAIN_BATTERY] == 2:
+                break
+        assert drv.supply_voltage == pytest.approx(10.0)
+        assert drv.write(6.0) == pytest.approx(6.0, abs=10.0 / 32767)
+        assert emu.duty == round(6.0 / 10.0 * 32767)
+        assert emu.motor_volts == pytest.approx(6.0, abs=1e-3)     # what the motor really gets
+    finally:
+        drv.close()
+
+
+def test_a_battery_below_2_v_while_running_is_a_fault(make_rig) -> None:
+    rig = make_rig(sim=SimConfig(initial_state=(0.0, math.pi, 0.0, 0.0)))
+    drv = rig.driver()
+    drv.open()
+    try:
+        drv.write(3.0)
+        rig.emulator.set_battery(1.0)
+        with pytest.raises(DriverIOError, match=r"the main battery reads 1.0 V \(command 24\) while running"):
+            for _ in range(100):
+                rig.clock.advance(PERIOD)
+                drv.read()
+                drv.write(3.0)
+        assert rig.emulator.duty == 0
+    finally:
+        drv.close()

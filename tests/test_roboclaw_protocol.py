@@ -174,3 +174,115 @@ def test_pendulum_zeroed_down_reads_pi_upright_and_zero_is_upright() -> None:
     assert p.pendulum_from_counts(10, cpr, 1, "up") == pytest.approx(10 * 2 * math.pi / cpr)
     assert p.pendulum_from_counts(10 + 3 * cpr, cpr, 1, "up") == pytest.approx(10 * 2 * math.pi / cpr)
     assert p.counts_to_radians(-512, cpr, -1) == pytest.approx(math.pi / 2)
+
+
+# ----- status (command 90) and serial timeout read-back (command 15) -----------------------
+def test_status_replies_of_both_widths_round_trip_and_are_told_apart() -> None:
+    """Current firmware: a 32-bit word (6-byte reply); older manuals: a 16-bit word (4 bytes)."""
+    long = p.reply_packet(ADDR, p.CMD_READ_STATUS, p.status_reply_data(0x00010001, 32))
+    short = p.reply_packet(ADDR, p.CMD_READ_STATUS, p.status_reply_data(0x0004, 16))
+    assert (len(long), len(short)) == (6, 4)
+    assert p.parse_status(ADDR, long, 32) == 0x00010001 and p.parse_status(ADDR, short, 16) == 0x0004
+    assert p.parse_status_any(ADDR, long) == (0x00010001, 32)
+    assert p.parse_status_any(ADDR, short) == (0x0004, 16)
+    with pytest.raises(p.ProtocolError) as err:
+        p.parse_status(ADDR, short, 32)       # a 16-bit device read as 32-bit: too short
+    assert err.value.kind == "short"
+    bad = bytearray(long)
+    bad[1] ^= 0x01
+    with pytest.raises(p.ProtocolError):
+        p.parse_status_any(ADDR, bytes(bad))
+
+
+def test_status_bits_are_named_per_width() -> None:
+    assert p.status_names(0x00010001, 32) == ["E-stop", "M1 over-current"]
+    assert p.status_names(0x0005, 16) == ["M1 over-current", "E-stop"]   # the older layout
+    assert p.status_names(0x00100000, 32) == ["temperature warning"]
+    assert p.status_names(0x04000000, 32) == ["bit 0x04000000"]          # not in the manual's table
+    assert p.status_names(0, 32) == []
+    for width, bits in p.STATUS_BITS.items():
+        masks = [mask for mask, _ in bits]
+        assert len(set(masks)) == len(masks) and all(m < 1 << width and m & (m - 1) == 0 for m in masks)
+
+
+def test_the_fault_bits_of_both_layouts() -> None:
+    """Which bits fault (hal.roboclaw.health): E-stop, M1 over-current, M1 driver fault, temperature,
+    logic battery high/low, main battery high/low; never M2, the PID loops, or plain warnings."""
+    from hal.roboclaw.health import FAULT_MASK, FAULT_NAMES
+
+    named = {name for bits in p.STATUS_BITS.values() for _, name in bits}
+    assert FAULT_NAMES <= named
+    assert FAULT_MASK[32] == 0x0009D07F   # 0x7F, 0x1000, 0x4000, 0x8000, 0x10000, 0x80000
+    assert FAULT_MASK[16] == 0x09FD
+    assert p.status_names(FAULT_MASK[16], 16) == [
+        "M1 over-current", "E-stop", "temperature error", "temperature 2 error", "main battery high error",
+        "logic battery high error", "logic battery low error", "M1 driver fault", "main battery low warning"]
+
+
+def test_serial_timeout_read_back_is_one_byte_in_100_ms_units() -> None:
+    """Manual, command 15: "Receive: [Value, CRC (2 bytes)]", range 0 to 255."""
+    reply = p.reply_packet(ADDR, p.CMD_READ_SERIAL_TIMEOUT, p.serial_timeout_reply_data(3))
+    assert len(reply) == 3 and p.parse_serial_timeout(ADDR, reply) == 3
+
+
+def test_expect_ack_is_exactly_the_ack_byte() -> None:
+    assert p.expect_ack(b"\xff") is True
+    for reply, kind in ((b"", "short"), (b"\x00", "malformed"), (b"\xff\xff", "malformed")):
+        with pytest.raises(p.ProtocolError) as err:
+            p.expect_ack(reply)
+        assert err.value.kind == kind
+
+
+# ----- health scheduling (hal.roboclaw.health), on a fake link and clock -------------------
+class _FakeLink:
+    """Answers status and battery reads from the device's values, or puts every read off."""
+
+    def __init__(self, answer: bool = True) -> None:
+        self.answer, self.calls, self.status, self.battery = answer, [], 0, 12.0
+
+    def spare_exchange(self, request: bytes, reply_len: int):
+        self.calls.append(request[1])
+        if not self.answer:
+            return None
+        data = (p.status_reply_data(self.status) if request[1] == p.CMD_READ_STATUS
+                else p.battery_reply_data(self.battery))
+        return p.reply_packet(ADDR, request[1], data)
+
+
+def _ticks(health, link, seconds: float, clock: list):
+    """One check a 5-ms tick until `seconds` or a fault; returns (time, fault text or None)."""
+    while clock[0] < seconds:
+        clock[0] += 0.005
+        problem = health.check(link)
+        if problem is not None:
+            return clock[0], problem
+    return clock[0], None
+
+
+def test_health_reads_status_and_battery_at_their_rates_one_a_tick() -> None:
+    from hal.roboclaw.config import RoboclawConfig
+    from hal.roboclaw.health import Health
+
+    clock = [0.0]
+    health, link = Health(RoboclawConfig(port="/dev/x"), lambda: clock[0]), _FakeLink()
+    health.start(0, 32, 12.0)
+    link.battery = 10.5
+    assert _ticks(health, link, 1.0, clock) == (pytest.approx(1.0), None)
+    assert link.calls.count(p.CMD_READ_STATUS) == 20                 # every 50 ms
+    assert link.calls.count(p.CMD_READ_MAIN_BATTERY) == 4            # every 200 ms, from 225 ms
+    assert health.supply == pytest.approx(10.5)
+    link.status = 0x00000001
+    t, problem = _ticks(health, link, 2.0, clock)
+    assert t - 1.0 <= 0.05 + 1e-9 and problem == "roboclaw driver: device error status 0x00000001: E-stop"
+
+
+def test_health_faults_when_the_status_never_fits_in_a_tick() -> None:
+    from hal.roboclaw.config import RoboclawConfig
+    from hal.roboclaw.health import Health
+
+    clock = [0.0]
+    health, link = Health(RoboclawConfig(port="/dev/x"), lambda: clock[0]), _FakeLink(answer=False)
+    health.start(0, 32, 12.0)
+    t, problem = _ticks(health, link, 1.0, clock)
+    assert problem is not None and t <= 0.25
+    assert "no valid error status (command 90) from /dev/x for" in problem and "no room left" in problem

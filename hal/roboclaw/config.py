@@ -27,3 +27,10 @@ class RoboclawConfig:
     # of the loop period; on a rig keep read_budget + write_budget below 1 (open warns otherwise).
     read_budget: float = field(default=0.5, metadata={"positive": True, "max": 100})
     write_budget: float = field(default=0.3, metadata={"positive": True, "max": 100})
+    # Added for the device's health (issue "RoboClaw health"): while running, the error status
+    # (command 90) and the main battery (command 24) are read at these intervals, one read at most a
+    # tick, in what is left of that tick's read + write budgets. A status error bit is a fault
+    # within 0.25 s; so is a status that cannot be read for 0.2 s.
+    status_period_ms: int = field(default=50, metadata={"min": 5, "max": 150})
+    battery_period_ms: int = field(default=200, metadata={"min": 5, "max": 60000})  # not read with supply_voltage
+    status_width: Literal["auto", 32, 16] = "auto"  # command 90's word: auto tells them apart at open

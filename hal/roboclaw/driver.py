@@ -1,10 +1,21 @@
 """The RoboClaw driver: one motor on M1, the arm encoder on EN1, the pendulum encoder on EN2.
 
-Open checks the device (version, serial timeout, supply) and zeroes the encoders; a tick turns
-counts (command 78) into angles and volts into a duty (command 32) over `hal.roboclaw.link`.
-A read that fails in a tick raises ReadingMissed with the last good reading in `held`, so a
-missed sample is never passed off as fresh; `max_failed_ticks` failed ticks in a row end the
-link (0 V attempted, port closed, DriverIOError naming the reason).
+Open checks the device: the version (command 21); the serial timeout armed (command 14) and read
+back (command 15), refused unless it took; the error status (command 90, its width told apart by
+the reply), refused while a fault bit is set; the supply (command 24, or configured); then it zeroes
+the encoders. A tick turns counts (command 78) into angles and volts into a duty (command 32) of the
+present supply over `hal.roboclaw.link`, then `hal.roboclaw.health` may make one low-rate read
+(status or battery) in the tick's spare budget.
+
+A read that fails in a tick raises ReadingMissed with the last good reading in `held`, so a missed
+sample is never passed off as fresh; `max_failed_ticks` failed ticks in a row end the link (0 V
+attempted, port closed, DriverIOError naming the reason). A health fault (a fault bit, a status
+unreadable for 0.2 s, a battery below 2 V) cuts the motor (duty 0, acknowledged) and raises
+DriverIOError naming it: from the write that found it, or from the next read when that write was
+0 V already (so safe_off stays true). It latches: from then on only 0 V is written.
+
+`safe_off_minimal` (the driver not open) is the shortest path to 0 V: open the port, duty 0 until
+acknowledged, the serial timeout re-armed, close; nothing is read.
 """
 
 from __future__ import annotations
@@ -13,14 +24,14 @@ import logging
 from typing import Optional
 
 from hal.base import Driver, DriverContext
-from hal.errors import DriverOpenError, ReadingMissed
+from hal.errors import DriverIOError, DriverOpenError, ReadingMissed
 from hal.roboclaw import protocol as p
 from hal.roboclaw.config import RoboclawConfig
-from hal.roboclaw.link import ACK_BYTES, ENCODERS_REPLY_BYTES, LinkStats, MissedTick, RoboclawLink, expect_ack
+from hal.roboclaw.health import MIN_SUPPLY_V, Health
+from hal.roboclaw.link import ACK_BYTES, ENCODERS_REPLY_BYTES, LinkStats, MissedTick, RoboclawLink
 
 log = logging.getLogger("hal.roboclaw")
 
-MIN_SUPPLY_V = 2.0             # below this the motor supply is off (USB alone powers the logic)
 
 class RoboclawDriver(Driver):
     """A Furuta pendulum on a Basicmicro RoboClaw in packet serial mode, through pyserial."""
@@ -31,12 +42,13 @@ class RoboclawDriver(Driver):
         super().__init__(context)
         self._config = config
         self._link = RoboclawLink(config, context.period_s)
-        self._supply = 0.0
+        self._health = Health(config, context.clock)
+        self._pending: Optional[str] = None   # a health fault found by a 0 V write, for the next read
+        self._timeout_armed = False           # command 14 acknowledged (and, at open, read back)
         self._arm_offset = 0
         self._pendulum_offset = 0
         self._last_reading = (0.0, 0.0)
         self.version: Optional[str] = None
-        self.supply_voltage: Optional[float] = None
         self.serial_timeout_units = p.timeout_units(config.timeout_ms)
         self.messages: tuple[str, ...] = ()   # what open found (version, supply, timeout), to log
         self.warnings: tuple[str, ...] = ()   # the subset a person should act on
@@ -44,6 +56,7 @@ class RoboclawDriver(Driver):
     # ----- driver hooks ----------------------------------------------------------------
     def _open(self) -> None:
         cfg, link = self._config, self._link
+        self._timeout_armed, self._pending = False, None
         messages = [link.open()]
         warnings: list[str] = []
         try:
@@ -52,7 +65,8 @@ class RoboclawDriver(Driver):
                                               "the firmware version (command 21)")
             messages.append(f"RoboClaw at address {cfg.address} on {cfg.port}: {self.version}")
             self._arm_serial_timeout(messages)
-            self._check_supply(messages, warnings)
+            word, width = self._check_status(messages, warnings)
+            supply = self._check_supply(messages, warnings)
             if cfg.read_budget + cfg.write_budget > 1.0:
                 warnings.append(f"driver.roboclaw.read_budget + write_budget = "
                                 f"{cfg.read_budget + cfg.write_budget:g} periods: a tick with retries can "
@@ -62,8 +76,14 @@ class RoboclawDriver(Driver):
             self._set_offsets(counts)
             link.zero_at_open()
         except BaseException:
+            self._timeout_armed = False
             link.close()
             raise
+        self._health.start(word, width, supply)
+        battery = (f", the main battery (command 24) every {cfg.battery_period_ms} ms"
+                   if cfg.supply_voltage is None else "")
+        messages.append(f"health: the error status (command 90) every {cfg.status_period_ms} ms{battery}, "
+                        f"one read at most a tick, in its spare budget")
         self.messages = tuple(messages)
         self.warnings = tuple(warnings)
         for text in messages:
@@ -72,6 +92,9 @@ class RoboclawDriver(Driver):
             log.warning("%s", text)
 
     def _read(self) -> tuple[float, float]:
+        if self._pending is not None:  # found by a 0 V write: reported here, once
+            pending, self._pending = self._pending, None
+            raise DriverIOError(pending)
         try:
             counts = self._link.read_encoders()
         except MissedTick as missed:
@@ -80,17 +103,88 @@ class RoboclawDriver(Driver):
         self._last_reading = self._angles(counts)
         return self._last_reading
 
-    def _write(self, volts: float) -> None:
-        self._link.write_duty(p.volts_to_duty(self._config.motor_sign * volts, self._supply))
+    def _write(self, volts: float) -> float:
+        """Volts -> signed duty of the present supply; returns the volts that duty applies (at the
+        supply it was computed with: a battery read after it counts from the next write)."""
+        health = self._health
+        supply = health.supply
+        duty = p.volts_to_duty(self._config.motor_sign * volts, supply)
+        if duty != 0 and health.fault is not None:
+            raise DriverIOError(health.fault)  # latched: a device in error is never driven again
+        self._link.write_duty(duty)
+        if health.fault is None:
+            self._check_health(duty)
+        return self._config.motor_sign * duty * supply / p.DUTY_MAX
+
+    def _check_health(self, duty: int) -> None:
+        """The low-rate read that is due; a fault cuts the motor and raises (or waits for the next read)."""
+        problem = self._health.check(self._link)
+        if problem is None:
+            return
+        zero = duty == 0 or self._link.try_zero()
+        message = f"{problem}; {'0 V sent and acknowledged' if zero else '0 V attempted, not acknowledged'}"
+        self._health.fault = message
+        log.error("%s", message)
+        if duty != 0:
+            raise DriverIOError(message)
+        self._pending = message  # this write was 0 V already: safe_off must stay true
 
     def _close(self) -> None:
+        self._timeout_armed = False
         self._link.close()
+
+    def _safe_off_minimal(self) -> bool:
+        """Open the port, duty 0 (command 32, a few tries until acknowledged), the serial timeout
+        re-armed (command 14), close. Reads nothing, so unanswered encoder (or any) reads cannot stop
+        it. True when duty 0 was acknowledged; DriverOpenError when the port cannot be opened."""
+        cfg, link = self._config, self._link
+        self._timeout_armed = False
+        link.open()
+        try:
+            try:
+                link.zero_at_open()
+                zeroed = True
+            except DriverOpenError as exc:
+                log.error("roboclaw safe-off: %s", exc)
+                zeroed = False
+            try:
+                link.open_exchange(p.serial_timeout_packet(cfg.address, self.serial_timeout_units), ACK_BYTES,
+                                   p.expect_ack, "the serial timeout (command 14)")
+                self._timeout_armed = True
+            except DriverOpenError as exc:
+                log.warning("roboclaw safe-off: %s", exc)
+        finally:
+            link.close()
+        return zeroed
+
+    @property
+    def protections(self) -> tuple[str, ...]:
+        """The device's serial timeout, while armed: after open (read back), or after a minimal
+        safe-off (which leaves the driver closed); () once closed."""
+        if not self._timeout_armed:
+            return ()
+        return (f"roboclaw serial timeout {self.serial_timeout_ms} ms: the device stops M1 when commands stop",)
 
     # ----- what open found and what the link saw ---------------------------------------
     @property
     def serial_timeout_ms(self) -> int:
         """The device's serial timeout as armed (command 14 counts in 100 ms)."""
         return self.serial_timeout_units * p.SERIAL_TIMEOUT_UNIT_MS
+
+    @property
+    def supply_voltage(self) -> Optional[float]:
+        """The volts full duty means now (configured, or the main battery as last read); None before open."""
+        return self._health.supply if self._health.supply > 0.0 else None
+
+    @property
+    def status(self) -> int:
+        """The last error status word read (command 90)."""
+        return self._health.status
+
+    @property
+    def status_width(self) -> int:
+        """The width of the device's status word, 32 or 16 bits, as found at open."""
+        return self._health.width
 
     # What the link saw, read from the link (the one place these live):
     @property
@@ -120,27 +214,61 @@ class RoboclawDriver(Driver):
 
     @property
     def zero_attempts(self) -> int:
-        """0 V attempts made while giving the link up."""
+        """0 V attempts made on a fault (the link given up, a health fault while driving)."""
         return self._link.zero_attempts
 
     @property
     def zero_acknowledged(self) -> Optional[bool]:
-        """None until a give-up tried 0 V; then whether it was acknowledged."""
+        """None until a fault tried 0 V; then whether it was acknowledged."""
         return self._link.zero_acknowledged
 
     # ----- open helpers ----------------------------------------------------------------
     def _arm_serial_timeout(self, messages: list[str]) -> None:
-        """Command 14: the device stops the motor by itself when the host goes quiet."""
-        cfg = self._config
+        """Command 14: the device stops the motor by itself when the host goes quiet; read back
+        (command 15), and refused unless the device holds the value sent."""
+        cfg, link = self._config, self._link
         units = self.serial_timeout_units
-        self._link.open_exchange(p.serial_timeout_packet(cfg.address, units), ACK_BYTES, expect_ack,
-                                 "the serial timeout (command 14)")
-        text = f"serial timeout armed: the RoboClaw stops the motor after {units * 100} ms without commands"
+        link.open_exchange(p.serial_timeout_packet(cfg.address, units), ACK_BYTES, p.expect_ack,
+                           "the serial timeout (command 14)")
+        back = link.open_exchange(p.read_request(cfg.address, p.CMD_READ_SERIAL_TIMEOUT), 3,
+                                  lambda r: p.parse_serial_timeout(cfg.address, r),
+                                  "the serial timeout read-back (command 15)")
+        if back != units:
+            held = "0 (off)" if back == 0 else f"{back} ({back * p.SERIAL_TIMEOUT_UNIT_MS} ms)"
+            raise DriverOpenError(f"roboclaw driver: the serial timeout did not take on {cfg.port}: command 14 "
+                                  f"sent {units} ({units * p.SERIAL_TIMEOUT_UNIT_MS} ms), command 15 reads back "
+                                  f"{held}; without it the motor would keep running if the host died (update "
+                                  f"the RoboClaw's firmware).")
+        self._timeout_armed = True
+        text = (f"serial timeout armed and read back: the RoboClaw stops the motor after {units * 100} ms "
+                f"without commands")
         if units * p.SERIAL_TIMEOUT_UNIT_MS != cfg.timeout_ms:
             text += f" (driver.roboclaw.timeout_ms {cfg.timeout_ms} rounded up to the device's 100 ms steps)"
         messages.append(text)
 
-    def _check_supply(self, messages: list[str], warnings: list[str]) -> None:
+    def _check_status(self, messages: list[str], warnings: list[str]) -> tuple[int, int]:
+        """Command 90 at open: its width (configured, or told apart by the reply); refused while a
+        fault bit is set; other bits are warnings. Returns (word, width)."""
+        cfg, link, health = self._config, self._link, self._health
+        request, what = p.read_request(cfg.address, p.CMD_READ_STATUS), "the error status (command 90)"
+        if cfg.status_width == "auto":
+            word, width = link.open_exchange(request, 6, lambda r: p.parse_status_any(cfg.address, r), what)
+        else:
+            width = cfg.status_width
+            word = link.open_exchange(request, width // 8 + 2, lambda r: p.parse_status(cfg.address, r, width), what)
+        health.width = width
+        errors, others = health.split(word)
+        if errors:
+            raise DriverOpenError(f"roboclaw driver: the RoboClaw on {cfg.port} reports error status "
+                                  f"{health.describe(word)} (clear the cause, e.g. release the E-stop or fix the "
+                                  f"supply, then open again).")
+        if others:
+            warnings.append(f"RoboClaw status {health.describe(word)} (not a fault)")
+        source = "driver.roboclaw.status_width" if cfg.status_width != "auto" else "told apart by the reply"
+        messages.append(f"error status (command 90): a {width}-bit word ({source}), 0x{word:0{width // 4}X}")
+        return word, width
+
+    def _check_supply(self, messages: list[str], warnings: list[str]) -> float:
         """The volts that full duty means: configured, or the main battery (command 24)."""
         cfg, limit = self._config, self._context.voltage_limit
         if cfg.supply_voltage is not None:
@@ -153,11 +281,11 @@ class RoboclawDriver(Driver):
             if supply < MIN_SUPPLY_V:
                 raise DriverOpenError(f"roboclaw driver: the main battery reads {supply:.1f} V on {cfg.port}: "
                                       f"the motor supply is off or not connected to B+/B-.")
-        self.supply_voltage = self._supply = supply
         messages.append(f"motor supply {supply:.1f} V from {source}; duty = u / {supply:.1f} V x 32767")
         if supply < limit:
             warnings.append(f"the motor supply ({supply:.1f} V, {source}) cannot deliver limits.voltage "
                             f"{limit:g} V: commands above {supply:.1f} V saturate at full duty")
+        return supply
 
     def _set_offsets(self, counts: tuple[int, int]) -> None:
         """Zero the encoders named by zero_at_open at their present counts."""

@@ -1,14 +1,16 @@
-"""The serial link to a RoboClaw: the port, request/reply exchanges within deadlines, retries, counters.
+"""The serial link to a RoboClaw: request/reply exchanges within deadlines, retries, counters.
 
-Each exchange ends by a wall-clock deadline (real even when the loop runs on a virtual clock). While
-the motor may run, a duty of 0 gets a whole period and raises unless acknowledged (safe_off is true).
-`max_failed_ticks` failed ticks in a row, or a port that raises, end the link: one 0 V attempt, the
-port closed, DriverIOError naming the reason. pyserial is imported here, never when `hal` is.
+Each exchange ends by a wall-clock deadline (real even when the loop runs on a virtual clock). A tick
+is the encoder read (read_budget) and the duty write (write_budget); one spare exchange (the health
+reads of `hal.roboclaw.health`) may follow the write only in what is left of the tick's read + write
+budgets, so a tick never takes longer than those two. While the motor may run, a duty of 0 gets a
+whole period and raises unless acknowledged. `max_failed_ticks` failed ticks in a row, or a port that
+raises, end the link: one 0 V attempt, the port closed, DriverIOError naming the reason. pyserial is
+imported here (and in `hal.roboclaw.port`), never when `hal` is.
 """
 
 from __future__ import annotations
 
-import errno
 import logging
 import select
 import termios
@@ -18,9 +20,11 @@ from typing import Callable, NoReturn, Optional, TypeVar
 
 import serial
 
-from hal.errors import DriverConfigError, DriverIOError, DriverOpenError
+from hal.errors import DriverIOError, DriverOpenError
 from hal.roboclaw import protocol as p
 from hal.roboclaw.config import RoboclawConfig
+from hal.roboclaw.port import describe as _describe
+from hal.roboclaw.port import open_port
 
 log = logging.getLogger("hal.roboclaw")
 
@@ -56,6 +60,8 @@ class LinkStats:
     failed_reads: int = 0     # ticks with no valid encoder reply (a missed reading, or the give-up)
     failed_writes: int = 0    # ticks whose duty the device did not confirm
     stale_acks: int = 0       # late write acknowledgements found in front of an encoder reply
+    spare: int = 0            # spare exchanges made after a write (status, battery)
+    spare_skipped: int = 0    # spare exchanges put off: no room left in the tick
     bytes_out: int = 0
     bytes_in: int = 0
 
@@ -70,9 +76,10 @@ class RoboclawLink:
         self._read_budget_s = config.read_budget * period_s
         self._write_budget_s = config.write_budget * period_s
         self._zero_budget_s = max(period_s, self._write_budget_s)  # confirming 0 V is worth a period
-        byte_s = 10.0 / config.baudrate                              # 8N1: 10 bits a byte
+        self._byte_s = byte_s = 10.0 / config.baudrate               # 8N1: 10 bits a byte
         self._read_attempt_s = (2 + ENCODERS_REPLY_BYTES) * byte_s + ATTEMPT_MARGIN_S
         self._write_attempt_s = (DUTY_PACKET_BYTES + ACK_BYTES) * byte_s + ATTEMPT_MARGIN_S
+        self._tick_end = 0.0               # this tick's read + write budgets end here (monotonic s)
         self._encoders_request = p.read_request(config.address, p.CMD_READ_ENCODERS)
         self._port: Optional[serial.Serial] = None
         self._failed_reads = 0
@@ -83,7 +90,7 @@ class RoboclawLink:
         self.duty = 0                      # the last duty the device acknowledged
         self.duty_unconfirmed = False      # a nonzero duty was sent since, without an ack
         self._ack_pending = False          # the last write's 0xFF had not arrived when its try ended
-        self.zero_attempts = 0             # 0 V attempts made while giving the link up
+        self.zero_attempts = 0             # 0 V attempts made on a fault (link given up, health)
         self.zero_acknowledged: Optional[bool] = None
 
     @property
@@ -136,19 +143,12 @@ class RoboclawLink:
 
     def zero_at_open(self) -> None:
         """Duty 0 on M1 while opening, acknowledged: the motor is known to be off."""
-        self.open_exchange(p.duty_packet(self._address, 0), ACK_BYTES, expect_ack, "duty 0 on M1 (command 32)")
+        self.open_exchange(p.duty_packet(self._address, 0), ACK_BYTES, p.expect_ack, "duty 0 on M1 (command 32)")
         self.duty, self.duty_unconfirmed = 0, False
 
     def _open_port(self) -> serial.Serial:
-        """Open the port exclusively, non-blocking reads (deadlines are ours), bounded writes."""
-        cfg = self._config
-        try:
-            return serial.Serial(cfg.port, baudrate=cfg.baudrate, timeout=0,
-                                 write_timeout=self._period_s, exclusive=True)
-        except ValueError as exc:
-            raise DriverConfigError("driver.roboclaw.baudrate", f"not usable by the serial port ({exc})") from None
-        except serial.SerialException as exc:
-            raise DriverOpenError(_open_error_text(cfg.port, exc)) from None
+        """Open the port exclusively, non-blocking reads (deadlines are ours), writes bounded by a period."""
+        return open_port(self._config, self._period_s)
 
     def _set_low_latency(self) -> str:
         """Ask the tty driver for ASYNC_LOW_LATENCY (FTDI: 1 ms latency timer); best effort."""
@@ -181,6 +181,7 @@ class RoboclawLink:
         stats = self.stats
         stats.reads += 1
         deadline = time.monotonic() + self._read_budget_s
+        self._tick_end = deadline + self._write_budget_s
         problems: dict[str, int] = {}
         attempt = 0
         while True:
@@ -256,6 +257,21 @@ class RoboclawLink:
                                 f"on {cfg.port} ({_summary(problems)}); the motor may still be driven")
         # else: 0 V again, after a confirmed 0: the motor is off either way, the tick is counted.
 
+    def spare_exchange(self, request: bytes, reply_len: int) -> Optional[bytes]:
+        """One more exchange after this tick's write, in what is left of its read + write budgets; None
+        when it was put off (no room, or the write's ack still in flight): ask again next tick."""
+        port = self._require_port()
+        room = self._tick_end - time.monotonic()
+        if self._ack_pending or room < (len(request) + reply_len) * self._byte_s + ATTEMPT_MARGIN_S:
+            self.stats.spare_skipped += 1
+            return None
+        self.stats.spare += 1
+        try:
+            return self._exchange(port, request, reply_len, self._tick_end)
+        except _PortLost as exc:
+            self._give_up(f"serial port {self._config.port} lost while reading the device's health ({exc}): "
+                          f"the RoboClaw was unplugged, powered off or reset")
+
     def _after_stale_ack(self, port: serial.Serial, reply: bytes, deadline: float) -> bytes:
         """The encoder reply when the previous write's late 0xFF came in front of it: the reply
         without that byte, plus the byte still in flight, passes the CRC."""
@@ -323,7 +339,7 @@ class RoboclawLink:
 
     def _give_up(self, reason: str) -> NoReturn:
         """End the link: one 0 V attempt, close the port, raise DriverIOError naming `reason`."""
-        acknowledged = self._try_zero()
+        acknowledged = self.try_zero()
         self.close()
         outcome = "0 V sent and acknowledged" if acknowledged else "0 V attempted, not acknowledged"
         message = f"roboclaw driver: {reason}; {outcome}; port closed"
@@ -331,8 +347,8 @@ class RoboclawLink:
         log.error("%s", message)
         raise DriverIOError(message)
 
-    def _try_zero(self) -> bool:
-        """A single duty-0 packet, waiting up to a period for the ack; True when it came."""
+    def try_zero(self) -> bool:
+        """A single duty-0 packet, waiting up to a period for the ack; True when it came (for a fault)."""
         self.zero_attempts += 1
         port = self._port
         ok = False
@@ -358,14 +374,6 @@ class RoboclawLink:
                 pass
 
 
-def expect_ack(reply: bytes) -> bool:
-    """Parse a write's reply: exactly the acknowledgement byte."""
-    if reply == bytes((p.ACK,)):
-        return True
-    raise p.ProtocolError("short" if not reply else "malformed",
-                          "no acknowledgement" if not reply else f"unexpected reply {reply.hex()}")
-
-
 def _tally(problems: dict[str, int], what: str) -> None:
     problems[what] = problems.get(what, 0) + 1
 
@@ -375,25 +383,4 @@ def _summary(problems: dict[str, int]) -> str:
     return ", ".join(k if n == 1 else f"{k} x{n}" for k, n in problems.items()) or "no reply"
 
 
-def _describe(exc: BaseException) -> str:
-    """An exception as a short text; termios.error carries (errno, text) like OSError."""
-    if isinstance(exc, termios.error) and len(exc.args) == 2:
-        return f"[Errno {exc.args[0]}] {exc.args[1]}"
-    return str(exc) or type(exc).__name__
-
-
-def _open_error_text(port: str, exc: serial.SerialException) -> str:
-    """One sentence for a port that would not open, from pyserial's errno."""
-    code = getattr(exc, "errno", None)
-    if code in (errno.ENOENT, errno.ENODEV, errno.ENXIO):
-        return (f"roboclaw driver: serial port {port} does not exist (is the RoboClaw plugged in and powered? "
-                f"see docs/hardware.md for the udev rule).")
-    if code in (errno.EACCES, errno.EPERM):
-        return (f"roboclaw driver: permission denied on serial port {port} (add the user to the dialout "
-                f"group and log in again).")
-    if code in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EBUSY):
-        return f"roboclaw driver: serial port {port} is busy: another program holds it open exclusively."
-    return f"roboclaw driver: cannot open serial port {port} ({exc})."
-
-
-__all__ = ["ACK_BYTES", "ENCODERS_REPLY_BYTES", "LinkStats", "MissedTick", "RoboclawLink", "expect_ack"]
+__all__ = ["ACK_BYTES", "ENCODERS_REPLY_BYTES", "LinkStats", "MissedTick", "RoboclawLink"]

@@ -9,6 +9,12 @@ Wire format (RoboClaw user manual, "Packet Serial" and "CRC16 Checksum Calculati
 - Multi-byte values are big-endian. The CRC is CRC-16/CCITT with polynomial 0x1021, initial
   value 0, no reflection and no final xor (the catalogue's CRC-16/XMODEM).
 
+The error status (command 90) is a 32-bit word on current firmware (the RoboClaw Series User
+Manual's command 90 table runs to 0x02000000; Basicmicro's own Python library reads it as a
+"long") and a 16-bit word with another bit layout in older manuals (Ion Motion Control era).
+The manual writes the reply as [Status, CRC] without a width, so both layouts are here, named
+bit by bit (`STATUS_BITS`), and `parse_status_any` tells them apart by the reply's length.
+
 Both directions are here (host requests and device replies), so the driver and the test
 emulator share one definition and each can be checked against the other without a port.
 """
@@ -29,6 +35,7 @@ CMD_READ_VERSION = 21           # read ["text", 10, 0] (up to 48 bytes)
 CMD_READ_MAIN_BATTERY = 24      # read [value (2)] in 0.1 V
 CMD_DRIVE_M1_DUTY = 32          # write [duty (2, signed)], -32767..+32767
 CMD_READ_ENCODERS = 78          # read [count M1 (4), count M2 (4)]
+CMD_READ_STATUS = 90            # read [status (4 on current firmware, 2 on older)]
 
 ACK = 0xFF
 ADDRESS_MIN, ADDRESS_MAX = 0x80, 0x87
@@ -44,6 +51,33 @@ WRITE_DATA_LENGTH: dict[int, int] = {CMD_SET_SERIAL_TIMEOUT: 1, CMD_DRIVE_M1_DUT
 READ_DATA_LENGTH: dict[int, int | None] = {
     CMD_READ_SERIAL_TIMEOUT: 1, CMD_READ_ENCODER_M1: 5, CMD_READ_ENCODER_M2: 5,
     CMD_READ_VERSION: None, CMD_READ_MAIN_BATTERY: 2, CMD_READ_ENCODERS: 8,
+    CMD_READ_STATUS: 4,         # 2 on older firmware: see STATUS_BITS
+}
+
+# Command 90's bits by word width, as (mask, name). 32: the RoboClaw Series User Manual's table,
+# plus 0x4000/0x8000 and the top four warnings from Basicmicro's Python library (basicmicro/
+# controller.py: errors in the low 16 bits, warnings in the high 16). 16: the older manuals.
+STATUS_BITS: dict[int, tuple[tuple[int, str], ...]] = {
+    32: ((0x00000001, "E-stop"), (0x00000002, "temperature error"), (0x00000004, "temperature 2 error"),
+         (0x00000008, "main battery high error"), (0x00000010, "logic battery high error"),
+         (0x00000020, "logic battery low error"), (0x00000040, "M1 driver fault"),
+         (0x00000080, "M2 driver fault"), (0x00000100, "M1 speed error"), (0x00000200, "M2 speed error"),
+         (0x00000400, "M1 position error"), (0x00000800, "M2 position error"),
+         (0x00001000, "M1 current error"), (0x00002000, "M2 current error"),
+         (0x00004000, "main battery low error"), (0x00008000, "main battery high error (hysteresis)"),
+         (0x00010000, "M1 over-current"), (0x00020000, "M2 over-current warning"),
+         (0x00040000, "main battery high warning"), (0x00080000, "main battery low warning"),
+         (0x00100000, "temperature warning"), (0x00200000, "temperature 2 warning"),
+         (0x00400000, "S4 signal triggered"), (0x00800000, "S5 signal triggered"),
+         (0x01000000, "speed error limit warning"), (0x02000000, "position error limit warning"),
+         (0x10000000, "CAN warning"), (0x20000000, "boot warning"),
+         (0x40000000, "M1 over-regeneration warning"), (0x80000000, "M2 over-regeneration warning")),
+    16: ((0x0001, "M1 over-current"), (0x0002, "M2 over-current warning"), (0x0004, "E-stop"),
+         (0x0008, "temperature error"), (0x0010, "temperature 2 error"), (0x0020, "main battery high error"),
+         (0x0040, "logic battery high error"), (0x0080, "logic battery low error"),
+         (0x0100, "M1 driver fault"), (0x0200, "M2 driver fault"), (0x0400, "main battery high warning"),
+         (0x0800, "main battery low warning"), (0x1000, "temperature warning"),
+         (0x2000, "temperature 2 warning"), (0x4000, "M1 home"), (0x8000, "M2 home")),
 }
 
 
@@ -191,6 +225,47 @@ def parse_version(address: int, reply: bytes) -> str:
 
 
 # ----- device side: parsing what the host sent ---------------------------------------------
+def serial_timeout_reply_data(units: int) -> bytes:
+    """Command 15's reply data: the timeout in 100 ms units, one byte."""
+    return bytes((units & 0xFF,))
+
+
+def parse_serial_timeout(address: int, reply: bytes) -> int:
+    """Command 15 reply -> the serial timeout in 100 ms units (0 = off)."""
+    return check_reply(address, CMD_READ_SERIAL_TIMEOUT, reply, 1)[0]
+
+
+def status_reply_data(word: int, width: int = 32) -> bytes:
+    """Command 90's reply data: the status word, 32 or 16 bits big-endian."""
+    return struct.pack(">I" if width == 32 else ">H", word & (0xFFFFFFFF if width == 32 else 0xFFFF))
+
+
+def parse_status(address: int, reply: bytes, width: int) -> int:
+    """Command 90 reply -> the status word, for a device whose word is `width` (32 or 16) bits."""
+    data = check_reply(address, CMD_READ_STATUS, reply, width // 8)
+    return int.from_bytes(data, "big")
+
+
+def parse_status_any(address: int, reply: bytes) -> tuple[int, int]:
+    """A command 90 reply of either width (6 bytes: 32-bit word, 4 bytes: 16-bit) -> (word, width)."""
+    return (parse_status(address, reply, 16 if len(reply) == 4 else 32), 16 if len(reply) == 4 else 32)
+
+
+def status_names(word: int, width: int) -> list[str]:
+    """The names of the bits set in a command 90 word (an unnamed bit as "bit 0x..."), lowest first."""
+    known = dict(STATUS_BITS[width])
+    digits = width // 4
+    return [known.get(1 << i, f"bit 0x{1 << i:0{digits}X}") for i in range(width) if word >> i & 1]
+
+
+def expect_ack(reply: bytes) -> bool:
+    """Parse a write's reply: exactly the acknowledgement byte."""
+    if reply == bytes((ACK,)):
+        return True
+    raise ProtocolError("short" if not reply else "malformed",
+                        "no acknowledgement" if not reply else f"unexpected reply {reply.hex()}")
+
+
 def parse_write_packet(packet: bytes) -> tuple[int, int, bytes]:
     """A complete write packet -> (address, command, data); raises ProtocolError on a bad CRC."""
     if len(packet) < 4:
