@@ -36,12 +36,15 @@ class Trajectory:
 
 
 class _Recorder:
-    """Stands in for TelemetryWriter: same record/close/rows surface, rows kept in lists."""
+    """Stands in for TelemetryWriter: same start/record/close/rows surface, rows kept in lists."""
 
     def __init__(self, trajectory: Trajectory, drivers: list[Any]) -> None:
         self._tr = trajectory
         self._drivers = drivers
         self.rows = 0
+
+    def start(self) -> None:
+        """Nothing to rotate: the rows stay in memory."""
 
     def record(self, t: float, r: float, alpha: float, beta: float, ad_hat: float, bd_hat: float,
                u: float, state: str, latency_us: float, compute_us: float,
@@ -74,7 +77,7 @@ def recorded_simulation(config: Config) -> tuple[dict[str, Any], Trajectory]:
         return driver
 
     with mock.patch.object(session_module, "create_driver", create), \
-            mock.patch.object(session_module, "TelemetryWriter", lambda _path: _Recorder(trajectory, drivers)):
+            mock.patch.object(session_module, "TelemetryWriter", lambda _path, **_kw: _Recorder(trajectory, drivers)):
         result = run_simulation(config, telemetry_path="<memory>")
     return result, trajectory
 

@@ -217,3 +217,98 @@ def test_start_with_a_nul_in_the_socket_path(tmp_path):
     proc = run_cli("start", "--config", str(path), "--duration", "1", cwd=tmp_path)
     one_line(proc, 2, "config error: control.socket: ")
     nothing_ran(tmp_path, "bad.yaml")
+
+
+# ----- plot: a file that is not a run's telemetry ------------------------------------------------
+HEADER = ("t,r,alpha,beta,alpha_dot_hat,beta_dot_hat,u,state,latency_us,compute_us,alpha_true,beta_true,"
+          "alpha_dot_true,beta_dot_true,fault\n")
+
+
+@pytest.mark.parametrize("content,fragments", [
+    (b"", ("is empty",)),
+    (HEADER.encode(), ("has a header but no rows", "nothing to draw")),
+    (b"t,r,alpha,state\n0.0,0.0,0.1,balancing\n", ("not a rip-daemon telemetry CSV", "missing columns: beta, ")),
+    (bytes(range(256)) * 8, ("not a rip-daemon telemetry CSV",)),
+    (b"hello, world\nthis is, not, telemetry\n", ("not a rip-daemon telemetry CSV", "missing columns: t, r")),
+    ((HEADER + "0.0,0,0,0,0,0,oops,balancing,1,1,,,,,\n").encode(), ("line 2", "column u", "'oops'")),
+    ((HEADER + "0.0,0,0,0,0,0,0,balancing,1,1,,,,,,,,\n").encode(), ("line 2", "18 fields", "15")),
+], ids=["empty", "header-only", "missing-columns", "binary", "text", "not-a-number", "too-many-fields"])
+def test_plot_of_a_file_that_is_not_telemetry(tmp_path, content, fragments):
+    path = tmp_path / "run.csv"
+    path.write_bytes(content)
+    proc = run_cli("plot", str(path), "-o", str(tmp_path / "run.png"), cwd=tmp_path)
+    one_line(proc, 2, f"rip-daemon: {path}", *fragments)
+    nothing_ran(tmp_path, "run.csv")
+
+
+# ----- duplicate keys: PyYAML would keep the last one silently --------------------------------------
+def test_design_duplicate_key_names_its_path_and_line(tmp_path):
+    lines = PAPER_SIM.read_text(encoding="utf-8").splitlines(keepends=True)
+    at = lines.index("limits:\n") + 2         # after the section's first key
+    lines.insert(at, "  voltage: 24.0\n")       # limits.voltage a second time, on line at + 1
+    path = tmp_path / "dup.yaml"
+    path.write_text("".join(lines), encoding="utf-8")
+    proc = run_cli("design", "--config", str(path), cwd=tmp_path)
+    assert proc.stderr == f"config error: limits.voltage: duplicate key (line {at + 1})\n"
+    one_line(proc, 2, "config error: limits.voltage: ")
+
+
+def test_start_with_a_duplicate_section_runs_nothing(tmp_path):
+    path = write_config(tmp_path, base(), telemetry=True)
+    path.write_text(path.read_text(encoding="utf-8") + "limits:\n  voltage: 1.0\n", encoding="utf-8")
+    proc = run_cli("start", "--config", str(path), "--duration", "1", cwd=tmp_path)
+    one_line(proc, 2, "config error: limits: duplicate key (line ")
+    nothing_ran(tmp_path, "bad.yaml")
+
+
+# ----- telemetry paths: a missing directory, a path another run holds ---------------------------------
+def test_simulate_telemetry_into_a_missing_directory_names_it(tmp_path):
+    missing = tmp_path / "no" / "such"
+    proc = run_cli("simulate", "--config", str(PAPER_SIM), "--duration", "0.1", "--telemetry", str(missing / "run.csv"),
+                   cwd=tmp_path)
+    one_line(proc, 2, "config error: --telemetry: ", f"the directory {missing} does not exist")
+    nothing_ran(tmp_path)  # and the directory was not created
+
+
+def test_start_with_a_telemetry_directory_that_does_not_exist(tmp_path):
+    """`start` does not create it either: systemd's StateDirectory= makes /var/lib/rip-daemon."""
+    doc = base()
+    path = write_config(tmp_path, doc)
+    doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+    doc["telemetry"] = {"path": str(tmp_path / "typo" / "run.csv")}
+    path.write_text(yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")
+    proc = run_cli("start", "--config", str(path), "--duration", "1", cwd=tmp_path)
+    one_line(proc, 2, "config error: telemetry.path: ", f"the directory {tmp_path / 'typo'} does not exist")
+    nothing_ran(tmp_path, "bad.yaml")
+
+
+def test_simulate_onto_telemetry_another_run_holds(tmp_path):
+    from tests.test_telemetry import hold_telemetry
+
+    out = tmp_path / "run.csv"
+    with hold_telemetry(out) as holder:
+        proc = run_cli("simulate", "--config", str(PAPER_SIM), "--duration", "0.1", "--telemetry", str(out),
+                       cwd=tmp_path)
+        one_line(proc, 2, "", "--telemetry", str(out), f"PID {holder.pid}")
+        nothing_ran(tmp_path, "run.csv.lock")  # the holder's lock only: nothing was written
+
+
+def test_start_onto_telemetry_another_run_holds_exits_2_before_the_driver(tmp_path):
+    """The driver is qnet without its runtime: had it been opened first, the exit would be 3."""
+    from tests.test_telemetry import EARLIER, hold_telemetry
+
+    doc = base()
+    doc["driver"] = {"kind": "qnet", "qnet": {}}
+    path = write_config(tmp_path, doc, name="qnet.yaml", telemetry=True)
+    (tmp_path / "run.csv").write_bytes(EARLIER)
+    with hold_telemetry(tmp_path / "run.csv") as holder:
+        proc = run_cli("start", "--config", str(path), "--duration", "1", cwd=tmp_path)
+        one_line(proc, 2, "", "telemetry.path", str(tmp_path / "run.csv"), f"PID {holder.pid}")
+        nothing_ran(tmp_path, "qnet.yaml", "run.csv", "run.csv.lock")  # no control socket left
+    assert (tmp_path / "run.csv").read_bytes() == EARLIER
+
+
+def test_probe_rate_is_bounded_by_the_loop_rate(tmp_path):
+    proc = run_cli("probe", "--config", str(PAPER_SIM), "--rate", "5000", "--duration", "1", cwd=tmp_path)
+    assert proc.returncode == 2 and "--rate" in proc.stderr and "200 Hz" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1

@@ -721,3 +721,67 @@ def test_core_tag_with_bad_content_is_a_config_error(value):
 def test_extreme_finite_numbers_give_config_or_design_errors(doc):
     with pytest.raises((ConfigError, DesignError)):
         design_from_config(config_from_data(doc))
+
+
+# ----- duplicate keys (PyYAML keeps the last one silently; the loader refuses them) -------------------
+def _with_line_after(anchor: str, line: str) -> tuple[str, int]:
+    """The paper config with `line` inserted after the first line starting with `anchor`;
+    returns the text and the new line's number."""
+    lines = PAPER_SIM.read_text(encoding="utf-8").splitlines(keepends=True)
+    at = next(i for i, ln in enumerate(lines) if ln.startswith(anchor)) + 1
+    lines.insert(at, line)
+    return "".join(lines), at + 1
+
+
+@pytest.mark.parametrize("anchor,line,path", [
+    ("limits:", "limits:\n", "limits"),
+    ("  voltage:", "  voltage: 24\n", "limits.voltage"),
+    ("    Q:", "    Q: [1, 1, 1, 1]\n", "controller.lqr.Q"),
+    ("    substeps:", "    substeps: 8\n", "driver.sim.substeps"),
+], ids=["section", "limits.voltage", "controller.lqr.Q", "driver.sim.substeps"])
+def test_duplicate_key_names_its_path_and_line(anchor, line, path):
+    text, number = _with_line_after(anchor, line)
+    with pytest.raises(ConfigError) as info:
+        parse_config(text)
+    check_one_line(info.value, path)
+    assert info.value.message == f"duplicate key (line {number})"
+
+
+@pytest.mark.parametrize("text,path", [
+    ("plant: {arm_mass: 1, arm_mass: 2}\n", "plant.arm_mass"),
+    ('control: {socket: /a, "socket": /b}\n', "control.socket"),
+    ("reference:\n  steps:\n    - {at: 1, amplitude: 0.1}\n    - {at: 2, at: 3, amplitude: 0.1}\n",
+     "reference.steps[1].at"),
+    ("driver:\n  sim:\n    disturbance: {kind: sine, kind: random}\n", "driver.sim.disturbance.kind"),
+    ("plant: {1: a, 1: b}\n", "plant.1"),
+], ids=["flow", "quoted-spelling", "in-a-list", "deep", "number-key"])
+def test_duplicate_key_at_any_depth(text, path):
+    with pytest.raises(ConfigError) as info:
+        parse_config(text)
+    check_one_line(info.value, path)
+    assert info.value.message.startswith("duplicate key (line ")
+
+
+def test_a_merge_key_overridden_is_not_a_duplicate():
+    base_text = PAPER_SIM.read_text(encoding="utf-8")
+    text = base_text.replace("limits:\n", "limits:\n  <<: {voltage: 3}\n", 1)
+    assert parse_config(text).limits.voltage == 10   # the explicit key wins, as YAML says
+
+
+def test_an_alias_cycle_is_still_a_plain_error():
+    with pytest.raises(ConfigError):
+        parse_config("plant: &a [*a]\n")
+
+
+# ----- telemetry.keep ------------------------------------------------------------------------------
+def test_telemetry_keep_is_optional_and_a_whole_number():
+    assert config_from_data(base()).telemetry.keep is None
+    doc = with_value(("telemetry", "keep"), 5)
+    assert config_from_data(doc).telemetry.keep == 5
+    assert config_from_data(with_value(("telemetry", "keep"), 0)).telemetry.keep == 0
+
+
+@pytest.mark.parametrize("value,fragment", [(-1, "must not be negative"), (2.5, "expected a whole number"),
+                                            ("all", "expected a whole number"), (True, "expected a whole number")])
+def test_telemetry_keep_bad_values(value, fragment):
+    config_error(with_value(("telemetry", "keep"), value), "telemetry.keep", fragment)

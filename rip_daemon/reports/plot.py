@@ -7,35 +7,78 @@ import math
 from pathlib import Path
 from typing import Optional
 
+from hal.errors import first_line
 from rip_daemon.errors import UsageError
 
 
+# What `plot` draws; the truth columns are optional (empty except on the sim).
+NEEDED = ("t", "r", "alpha", "beta", "alpha_dot_hat", "beta_dot_hat", "u")
+_TEXT = ("state", "fault")
+
+
 def read_telemetry(path: str | Path) -> dict[str, list]:
-    """Columns of a telemetry CSV as lists (floats, and text for `state`)."""
-    with open(path, newline="", encoding="ascii") as f:
-        reader = csv.DictReader(f)
-        cols: dict[str, list] = {name: [] for name in reader.fieldnames or []}
-        for row in reader:
-            for name, value in row.items():
-                if name in ("state", "fault"):
-                    cols[name].append(value)
-                else:
-                    cols[name].append(float(value) if value not in ("", None) else math.nan)
+    """Columns of a telemetry CSV as lists (floats, and text for `state` and `fault`).
+
+    Raises UsageError, in one line naming the file (and the line and column where it applies),
+    for an unreadable, empty, foreign or malformed file; OSError passes through.
+    """
+    name = str(path)
+    with open(path, newline="", encoding="ascii", errors="strict") as f:
+        try:
+            reader = csv.reader(f)
+            header = next(reader, None)
+            if header is None:
+                raise UsageError(f"{name} is empty: not a telemetry file")
+            missing = [c for c in NEEDED if c not in header]
+            if missing:
+                raise UsageError(f"{name} is not a rip-daemon telemetry CSV (missing columns: {', '.join(missing)})")
+            cols: dict[str, list] = {c: [] for c in header}
+            if len(cols) != len(header):
+                raise UsageError(f"{name} is not a rip-daemon telemetry CSV (a column is named twice)")
+            index = list(enumerate(header))
+            for row in reader:
+                if not row:
+                    continue
+                if len(row) > len(header):
+                    raise UsageError(f"{name} line {reader.line_num}: {len(row)} fields, the header has {len(header)}")
+                row += [""] * (len(header) - len(row))   # a cut last row: what it lacks is missing
+                for i, col in index:
+                    value = row[i]
+                    if col in _TEXT:
+                        cols[col].append(value)
+                    else:
+                        cols[col].append(_number(value, name, reader.line_num, col))
+        except UnicodeDecodeError as exc:
+            raise UsageError(f"{name} is not a rip-daemon telemetry CSV (not ASCII text)") from None
+        except csv.Error as exc:
+            raise UsageError(f"{name} is not a readable CSV ({first_line(exc, 80)})") from None
     return cols
+
+
+def _number(text: str, name: str, line: int, col: str) -> float:
+    if text == "":
+        return math.nan
+    try:
+        return float(text)
+    except ValueError:
+        shown = text if len(text) <= 30 else text[:27] + "..."
+        raise UsageError(f"{name} line {line}: column {col} is not a number ({shown!r})") from None
 
 
 def plot_run(csv_path: str, output: Optional[str] = None) -> str:
     """Draw angles with the reference, velocities with their estimates, and the voltage."""
+    try:
+        data = read_telemetry(csv_path)
+    except OSError as exc:
+        raise UsageError(f"cannot read telemetry {csv_path}: {exc.strerror or exc}") from None
+    if not data["t"]:
+        raise UsageError(f"{csv_path} has a header but no rows: nothing to draw")
     try:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
         raise UsageError("plot needs matplotlib: pip install 'rip-daemon[plot]'") from None
-    try:
-        data = read_telemetry(csv_path)
-    except (OSError, ValueError, KeyError) as exc:
-        raise UsageError(f"cannot read telemetry {csv_path}: {exc}") from None
     out = output or str(Path(csv_path).with_suffix(".png"))
     t = data["t"]
     truth = any(not math.isnan(v) for v in data.get("alpha_dot_true", []))
