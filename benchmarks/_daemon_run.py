@@ -18,7 +18,7 @@ QUICKSTART = REPO / "config" / "quickstart.yaml"
 
 
 def write_config(workdir: Path, *, disturbance: Optional[dict] = None, steps: Optional[list] = None,
-                 base: Path = QUICKSTART) -> Path:
+                 base: Path = QUICKSTART, sim: Optional[dict] = None) -> Path:
     """A copy of the quick-start config with telemetry and socket in `workdir`."""
     data = yaml.safe_load(base.read_text())
     data = copy.deepcopy(data)
@@ -28,6 +28,7 @@ def write_config(workdir: Path, *, disturbance: Optional[dict] = None, steps: Op
         data["driver"]["sim"]["disturbance"] = disturbance
     if steps is not None:
         data["reference"]["steps"] = steps
+    data["driver"]["sim"].update(sim or {})
     path = workdir / "config.yaml"
     path.write_text(yaml.safe_dump(data))
     return path

@@ -1,4 +1,4 @@
-"""Benchmark: per-tick cost of ObserverLqrController.step next to a numpy-matrix version of the same law.
+"""Benchmark: per-tick cost of ObserverLqrController (step + applied) next to a numpy-matrix version of the same law.
 
 Inputs are the paper scenario's recorded encoder readings and reference (one 40-s run of the real
 loop, repeated to --ticks). Both implementations see the same inputs, are first checked to give the
@@ -59,6 +59,19 @@ def recorded_inputs(config_path: Path, ticks: int) -> tuple[list[float], list[fl
     rows = [(a, b, r) for a, b, r, s in zip(tr.alpha, tr.beta, tr.r, tr.state) if s == "balancing"]
     rows = (rows * (ticks // len(rows) + 1))[:ticks]
     return [a for a, _, _ in rows], [b for _, b, _ in rows], [r for _, _, r in rows]
+
+
+def plain_tick(ctrl: ObserverLqrController) -> Callable[[float, float, float], float]:
+    """One tick of the loop's controller calls: step, then the applied voltage back (as the loop
+    does when the driver applies exactly what was asked)."""
+    step, applied = ctrl.step, ctrl.applied
+
+    def tick(alpha: float, beta: float, r: float) -> float:
+        u = step(alpha, beta, r)
+        applied(u)
+        return u
+
+    return tick
 
 
 def run_all(step: Callable[[float, float, float], float], alpha: Sequence[float], beta: Sequence[float],
@@ -125,22 +138,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     alpha, beta, r = recorded_inputs(args.config, args.ticks)
 
     # Honesty first: the same inputs must give the same u sequence.
-    u_plain = run_all(ObserverLqrController(design, limit).step, alpha, beta, r)
+    u_plain = run_all(plain_tick(ObserverLqrController(design, limit)), alpha, beta, r)
     u_numpy = run_all(NumpyObserverLqr(design, limit).step, alpha, beta, r)
     max_diff = max(abs(p - q) for p, q in zip(u_plain, u_numpy))
     assert max_diff <= 1e-9, f"the two implementations disagree: max |u difference| = {max_diff:g} V"
     saturated = sum(abs(u) >= limit for u in u_plain) / len(u_plain)
 
     warm = min(WARMUP_TICKS, args.ticks)
-    for impl in (ObserverLqrController(design, limit), NumpyObserverLqr(design, limit)):
-        timed_block(impl.step, alpha, beta, r, 0, warm, [])
+    for tick in (plain_tick(ObserverLqrController(design, limit)), NumpyObserverLqr(design, limit).step):
+        timed_block(tick, alpha, beta, r, 0, warm, [])
 
-    plain, numpy_impl = ObserverLqrController(design, limit), NumpyObserverLqr(design, limit)
+    plain, numpy_impl = plain_tick(ObserverLqrController(design, limit)), NumpyObserverLqr(design, limit)
     ns_plain: list[int] = []
     ns_numpy: list[int] = []
     for n, start in enumerate(range(0, args.ticks, args.block)):
         stop = min(start + args.block, args.ticks)
-        order = ((plain.step, ns_plain), (numpy_impl.step, ns_numpy))
+        order = ((plain, ns_plain), (numpy_impl.step, ns_numpy))
         for step, out in (order if n % 2 == 0 else order[::-1]):
             timed_block(step, alpha, beta, r, start, stop, out)
 
@@ -152,7 +165,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "inputs": f"recorded encoder readings and r of {args.config.name} (run_simulation), repeated",
         "u_max_abs_difference_V": max_diff,
         "u_saturated_fraction": saturated,
-        "plain": {"impl": "rip_daemon.control.observer_lqr.ObserverLqrController.step", **s_plain},
+        "plain": {"impl": "rip_daemon.control.observer_lqr.ObserverLqrController.step + .applied", **s_plain},
         "numpy": {"impl": "numpy matrices (K 1x4, L, Phi, Gamma_y 2x2, Gamma_u 2), saturation by "
                           "hal.clamp_voltage", **s_numpy},
         "ratio_numpy_over_plain": {"p50": s_numpy["p50_us"] / s_plain["p50_us"],

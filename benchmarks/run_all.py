@@ -27,10 +27,11 @@ SHORT = {
     "stop_latency": ["benchmarks/stop_latency.py", "--trials", "3"],
     "socket_flood": ["benchmarks/socket_flood.py", "--rounds", "2", "--seconds", "15"],
     "driver_io": ["benchmarks/driver_io.py"],
+    "frozen_encoder": ["benchmarks/frozen_encoder.py", "--hours", "1"],
 }
 LONG = {
     "run_10min": ["benchmarks/soak.py", "--seconds", "600"],
-    "soak_1h": ["benchmarks/soak.py", "--seconds", "3600", "--disturbance", "random,0.5,10"],
+    "soak_1h": ["benchmarks/soak.py", "--seconds", "3600", "--disturbance", "random,0.5,10", "--noise", "0.0005"],
 }
 
 
@@ -49,8 +50,8 @@ def run(name: str, args: list[str]) -> None:
 
 def _git() -> str:
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=REPO).stdout.strip()
+        return subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True,
+                              cwd=REPO).stdout.strip()  # "-dirty": measured on uncommitted changes
     except OSError:
         return "unknown"
 
@@ -125,7 +126,28 @@ def render() -> str:
         lines += ["## Driver I/O (issue 4)", "", f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
                   "The full JSON is in `docs/benchmarks/driver_io.json`.", "", "```json",
                   json.dumps(_driver_summary(rec["result"]), indent=2), "```", ""]
-    for name, title in (("run_10min", "Ten minutes at 200 Hz (issue 3)"), ("soak_1h", "One-hour soak with a random disturbance (issue 5)")):
+    rec = load("frozen_encoder")
+    if rec:
+        r = rec["result"]
+        lines += ["## Frozen pendulum encoder: detection against false trips (issue 9)", "",
+                  f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+                  f"`limits.frozen_time` {r['limits.frozen_time_s']} s. Both readings frozen at ten moments of the "
+                  "paper's schedule (lockstep sim):", "",
+                  "| frozen at (s) | detected after (s) | true \\|beta\\| then (rad) | true \\|beta\\| past the fall limit after (s) |",
+                  "|---|---|---|---|"]
+        for d in r["detections"]:
+            lines.append(f"| {d['at']} | {f(d['detected_after_s'], 3)} | {f(d['true_abs_beta_at_detection'], 3)} | "
+                         f"{f(d['true_beta_past_fall_limit_after_s'], 3)} |")
+        lines += ["", f"Longest stretch with the pendulum count standing still during normal balancing, over "
+                  f"{r['simulated_hours_per_case']} simulated hours per case, no sensor noise:", "",
+                  "| case | longest hold (s) |", "|---|---|"]
+        for name, m in r["margins"].items():
+            lines.append(f"| {name} | {f(m['longest_hold_s'], 3)} |")
+        lines += ["", f"Margin frozen_time / longest hold: {f(r['margin_ratio_frozen_time_over_longest_hold'], 2)}x; "
+                  f"detected before the true pendulum passed the fall limit in every case: "
+                  f"{r['all_detected_before_the_fall_limit']}.", ""]
+    for name, title in (("run_10min", "Ten minutes at 200 Hz (issues 3, 9)"),
+                        ("soak_1h", "One-hour soak with a random disturbance and encoder noise (issues 5, 9)")):
         rec = load(name)
         if rec:
             r = rec["result"]

@@ -21,10 +21,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _daemon_run import final_log, rss_kib, start_daemon, tmpdir, write_config  # noqa: E402
 
 
+def _frozen_time(config: Path) -> float:
+    """limits.frozen_time of the run's config: a frozen-encoder fault would be a false trip."""
+    from rip_daemon.config import load_config
+
+    return load_config(config).limits.frozen_time
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--disturbance", help="kind,amplitude,frequency, e.g. random,0.5,10")
+    ap.add_argument("--noise", type=float, default=0.0, help="encoder noise std (rad) on both readings")
     ap.add_argument("--sample-every", type=float, default=10.0)
     ap.add_argument("--warmup", type=float, default=10.0)
     ap.add_argument("--out", help="also write the JSON here")
@@ -36,7 +44,7 @@ def main() -> None:
     if args.disturbance:
         kind, amplitude, frequency = args.disturbance.split(",")
         disturbance = {"kind": kind, "amplitude": float(amplitude), "frequency": float(frequency)}
-    config = write_config(work, disturbance=disturbance)
+    config = write_config(work, disturbance=disturbance, sim={"noise_std": args.noise} if args.noise else None)
     started = time.monotonic()
     proc = start_daemon(config, args.seconds)
     samples, statuses = [], []
@@ -59,7 +67,8 @@ def main() -> None:
     rows = sum(1 for _ in open(work / "telemetry.csv")) - 1
     after_warmup = [s for s in samples if s[0] >= args.warmup]
     result = {
-        "seconds": args.seconds, "disturbance": disturbance, "exit_code": proc.returncode,
+        "seconds": args.seconds, "disturbance": disturbance, "noise_std": args.noise, "exit_code": proc.returncode,
+        "frozen_time_s": _frozen_time(config),
         "ticks": log["ticks"], "telemetry_rows": rows, "rows_equal_ticks": rows == log["ticks"],
         "overruns": log["overruns"], "falls": log["falls"], "fault": log["fault"], "stop_reason": log["reason"],
         "latency_us_p99": log["latency_us_p99"],

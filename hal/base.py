@@ -106,15 +106,36 @@ class Driver(ABC):
             self._is_open = False
 
     def safe_off(self) -> bool:
-        """Try to write 0 V; True when the device acknowledged it. Never raises."""
+        """Try to write 0 V; True when the device confirmed it. Never raises."""
         if not self._is_open:
             return False
         try:
-            self._write(0.0)
+            applied = self._write(0.0)
         except Exception:  # noqa: BLE001 - a safety path must never raise, whatever the driver does
+            return False
+        if applied != 0.0:
             return False
         self._last_written = 0.0
         return True
+
+    def safe_off_minimal(self) -> bool:
+        """The shortest path to 0 V for a driver that is not open (`rip-daemon safe-off`,
+        systemd's ExecStopPost after a crash): open only what drives the motor, write 0 V,
+        release it. True when the device confirmed 0 V; DriverOpenError when the output itself
+        cannot be reached. Never touches the encoders, so a broken sensor cannot stop it."""
+        if self._is_open:
+            return self.safe_off()
+        return self._safe_off_minimal()
+
+    def _safe_off_minimal(self) -> bool:
+        """Backends with a shorter path override this; the default is open, 0 V, close."""
+        with self:
+            return self.safe_off()
+
+    @property
+    def protections(self) -> tuple[str, ...]:
+        """What stops the motor on the device side if this host dies, as armed now (for status)."""
+        return ()
 
     # ----- per tick --------------------------------------------------------------------
     def read(self) -> tuple[float, float]:
@@ -124,15 +145,15 @@ class Driver(ABC):
         return self._read()
 
     def write(self, volts: float) -> float:
-        """Write a motor voltage, saturated at the hard limit; returns what was written."""
+        """Write a motor voltage, saturated at the hard limit; returns the voltage the device
+        really applies (after its own clipping: an AO range, a supply below the limit), or raises."""
         if not self._is_open:
             raise DriverIOError(f"{self.kind} driver: write while not open")
         if not math.isfinite(volts):
             raise DriverIOError(f"{self.kind} driver: refusing non-finite voltage {volts!r}")
-        volts = clamp_voltage(volts, self._context.voltage_limit)
-        self._write(volts)
-        self._last_written = volts
-        return volts
+        applied = self._write(clamp_voltage(volts, self._context.voltage_limit))
+        self._last_written = applied
+        return applied
 
     @property
     def is_open(self) -> bool:
@@ -140,7 +161,7 @@ class Driver(ABC):
 
     @property
     def last_written(self) -> float:
-        """The last voltage the device accepted (0 after safe_off)."""
+        """The last voltage the device confirmed it applies (0 after a confirmed safe_off)."""
         return self._last_written
 
     # ----- hooks -----------------------------------------------------------------------
@@ -151,7 +172,8 @@ class Driver(ABC):
     def _read(self) -> tuple[float, float]: ...
 
     @abstractmethod
-    def _write(self, volts: float) -> None: ...
+    def _write(self, volts: float) -> float:
+        """Apply `volts` (finite, within the limit); return what the motor really gets, or raise."""
 
     @abstractmethod
     def _close(self) -> None: ...

@@ -46,7 +46,9 @@ def _parser() -> argparse.ArgumentParser:
 
     for name, text in (("stop", "ask the running daemon to stop (0 V)"), ("status", "print the daemon's state")):
         c = sub.add_parser(name, help=text)
-        c.add_argument("--socket", default=DEFAULT_SOCKET)
+        where = c.add_mutually_exclusive_group()
+        where.add_argument("--socket", help=f"the daemon's control socket (default {DEFAULT_SOCKET})")
+        where.add_argument("--config", help="use this config file's control.socket")
         if name == "status":
             c.add_argument("--json", action="store_true")
 
@@ -56,7 +58,7 @@ def _parser() -> argparse.ArgumentParser:
     pr = sub.add_parser("probe", help="print live angles at a few Hz with 0 V, to check signs by hand")
     pr.add_argument("--config", required=True)
     pr.add_argument("--duration", type=_positive_float)
-    pr.add_argument("--rate", type=_positive_float, default=5.0)
+    pr.add_argument("--rate", type=_positive_float, default=5.0, help="lines a second, at most loop.rate_hz")
 
     pl = sub.add_parser("plot", help="draw a run's telemetry CSV to PNG")
     pl.add_argument("csv", metavar="RUN.csv")
@@ -173,7 +175,10 @@ def _dispatch(args: argparse.Namespace) -> int:
     if cmd == "probe":
         from rip_daemon.service.oneshot import probe
 
-        probe(load_config(args.config), duration=args.duration, rate_hz=args.rate)
+        config = load_config(args.config)
+        if args.rate > config.loop.rate_hz:
+            raise UsageError(f"argument --rate: at most loop.rate_hz ({config.loop.rate_hz:g} Hz), got {args.rate:g}")
+        probe(config, duration=args.duration, rate_hz=args.rate)
         return 0
     if cmd == "plot":
         from rip_daemon.reports.plot import plot_run
@@ -183,11 +188,26 @@ def _dispatch(args: argparse.Namespace) -> int:
     raise UsageError(f"unknown command {cmd}")
 
 
-def _talk(args: argparse.Namespace) -> int:
-    from rip_daemon.service.control_socket import ControlSocketError, request
+def _socket_of(args: argparse.Namespace) -> str:
+    """--socket, else the --config file's control.socket, else the default."""
+    if args.socket:
+        return args.socket
+    if args.config:
+        return load_config(args.config).control.socket
+    return DEFAULT_SOCKET
 
+
+def _talk(args: argparse.Namespace) -> int:
+    from rip_daemon.service.control_socket import ControlSocketError, NotRunningError, request
+
+    path = _socket_of(args)
     try:
-        reply = request(args.socket, {"cmd": args.command})
+        reply = request(path, {"cmd": args.command})
+    except NotRunningError as exc:
+        how = ("" if args.socket or args.config else
+               " (this is the default socket: point at another daemon with --socket PATH or --config FILE)")
+        print(f"rip-daemon: {exc}{how}", file=sys.stderr)
+        return EXIT_FAILURE
     except ControlSocketError as exc:
         print(f"rip-daemon: {exc}", file=sys.stderr)
         return EXIT_FAILURE

@@ -1,4 +1,5 @@
-"""The YAML config: loaded with yaml.safe_load, checked strictly, returned as frozen dataclasses.
+"""The YAML config: loaded with a yaml.SafeLoader that refuses duplicate keys, checked strictly,
+returned as frozen dataclasses.
 
 Every problem raises ConfigError naming the key path, e.g.
 `controller.lqr.Q: expected 4 numbers, got 3`; the CLI prints it on one line and exits 2.
@@ -79,7 +80,10 @@ class LimitsConfig:
     engage_still_rate: float = field(default=1.0, metadata={"positive": True})  # rad/s, "held nearly still"
     fall_holdoff: float = field(default=2.0, metadata={"non_negative": True})
     frozen_voltage: float = field(default=2.0, metadata={"positive": True})  # arm must move under this
-    frozen_time: float = field(default=1.0, metadata={"positive": True})     # s without a count change
+    # s without a count change. Balancing on the sim held one pendulum count for up to 0.27 s
+    # (benchmarks/frozen_encoder.py); a frozen reading lets the pendulum pass 0.6 rad after
+    # 0.4-0.7 s. 0.5 s keeps a 1.8x margin over the longest normal hold.
+    frozen_time: float = field(default=0.5, metadata={"positive": True})
     max_jump: float = field(default=0.5, metadata={"positive": True})  # rad in one tick
 
 
@@ -104,6 +108,7 @@ class DriverConfig:
 @dataclass(frozen=True)
 class TelemetryConfig:
     path: Optional[str] = None
+    keep: Optional[int] = field(default=None, metadata={"non_negative": True})  # rotated runs kept; None: all
 
 
 @dataclass(frozen=True)
@@ -151,10 +156,60 @@ def load_config(path: str | Path) -> Config:
     return parse_config(text, source=str(path))
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that refuses a key given twice in one mapping (PyYAML keeps the last).
+
+    The key paths are named from the node tree before anything is constructed; `<<` merge keys
+    are left to PyYAML (an explicit key overriding a merged one is not a duplicate).
+    """
+
+    def construct_document(self, node: yaml.Node) -> Any:
+        self._key_paths = _key_paths(node)
+        return super().construct_document(node)
+
+    def construct_mapping(self, node: yaml.Node, deep: bool = False) -> Any:
+        if isinstance(node, yaml.MappingNode):
+            seen = set()
+            for key_node, _value in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    duplicate = key in seen
+                    seen.add(key)
+                except TypeError:  # unhashable: PyYAML's own error names it
+                    continue
+                if duplicate:
+                    where = self._key_paths.get(id(node), "")
+                    path = f"{where}.{key_text(key)}" if where else key_text(key)
+                    raise ConfigError(path, f"duplicate key (line {key_node.start_mark.line + 1})")
+        return super().construct_mapping(node, deep=deep)
+
+
+def _key_paths(root: yaml.Node) -> dict[int, str]:
+    """The dotted path of every mapping node (by id), as errors name them: `a.b`, `a.steps[1]`."""
+    paths: dict[int, str] = {}
+    stack = [(root, "")]
+    while stack:
+        node, path = stack.pop()
+        if id(node) in paths:  # an alias: named where it first appears
+            continue
+        paths[id(node)] = path
+        if isinstance(node, yaml.MappingNode):
+            for key_node, value in node.value:
+                name = key_text(key_node.value) if isinstance(key_node, yaml.ScalarNode) else "?"
+                stack.append((value, f"{path}.{name}" if path else name))
+        elif isinstance(node, yaml.SequenceNode):
+            stack.extend((item, f"{path}[{i}]") for i, item in enumerate(node.value))
+    return paths
+
+
 def parse_config(text: str, source: str = "<memory>") -> Config:
-    """Parse YAML text into a checked Config."""
+    """Parse YAML text into a checked Config; a key given twice is an error naming its path."""
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader
+    except ConfigError:
+        raise
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

@@ -124,10 +124,12 @@ def test_nothing_points_outside_the_repository() -> None:
     assert not hits, hits
 
 
-def test_the_loop_decides_no_fault_itself() -> None:
-    """One owner for safety: the loop reports events; only the supervisor raises a fault."""
+def test_only_the_supervisor_decides_faults() -> None:
+    """One owner for safety: the loop and the service report events; only the supervisor
+    raises a fault (others may read a fault's kind, e.g. to pick a log level)."""
     loop_source = MODULES["rip_daemon.run.loop"].read_text()
-    assert ".fault(" not in loop_source and "FaultKind" not in loop_source
+    assert "FaultKind" not in loop_source
     for name, path in MODULES.items():
-        if name.startswith("rip_daemon.") and name not in ("rip_daemon.safety.supervisor", "rip_daemon.safety.faults"):
-            assert "FaultKind." not in path.read_text(), f"{name} decides a fault kind"
+        if name.startswith("rip_daemon.") and not name.startswith("rip_daemon.safety."):
+            text = path.read_text()
+            assert ".fault(" not in text and " Fault(" not in text, f"{name} raises a fault itself"

@@ -31,6 +31,7 @@ def test_step_equals_matrix_formulation_including_saturation(paper_config):
         r = 0.785 if k % 400 < 200 else -0.5
         u_ref, eta, xb = matrix_law(design, eta, y, r, 10.0)
         u = ctrl.step(float(y[0]), float(y[1]), r)
+        ctrl.applied(u)
         assert u == pytest.approx(u_ref, abs=1e-9)
         assert (ctrl.alpha_dot_hat, ctrl.beta_dot_hat) == pytest.approx(tuple(xb), abs=1e-9)
         saturated += ctrl.saturated
@@ -52,6 +53,7 @@ def test_disabled_outputs_zero_but_observer_converges_on_the_plant(paper_config)
     ctrl.reset(x[0], x[1])
     for _ in range(60):  # 0.3 s: |z| = exp(-22 * 0.3), about 1e-3 of the initial error
         u = ctrl.step(float(x[0]), float(x[1]), 0.0, enabled=False)
+        ctrl.applied(u)
         assert u == 0.0
         x_prev = x
         x = design.Ad @ x + design.Bd.ravel() * u
@@ -74,6 +76,7 @@ def test_zoh_discretisation_lags_a_moving_plant_the_exact_one_does_not(paper_con
         ctrl.reset(x[0], x[1])
         for _ in range(200):  # closed loop on the sampled linear plant, 1 s
             u = ctrl.step(float(x[0]), float(x[1]), 0.0)
+            ctrl.applied(u)
             x_est = np.array([ctrl.alpha_dot_hat, ctrl.beta_dot_hat])
             x_read = x
             x = design.Ad @ x + design.Bd.ravel() * u
@@ -88,3 +91,34 @@ def test_reset_starts_from_zero_velocity(paper_config):
     ctrl.step(0.3, -0.1, 0.0, enabled=False)
     assert ctrl.alpha_dot_hat == pytest.approx(0.0, abs=1e-12)
     assert ctrl.beta_dot_hat == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_observer_integrates_the_applied_voltage_not_the_commanded_one(paper_config):
+    """A driver that clips (an AO range, a low supply) tells the observer what the motor got."""
+    design = design_from_config(paper_config)
+    told, untold = ObserverLqrController(design, 10.0), ObserverLqrController(design, 10.0)
+    x = np.array([0.0, 0.05, 0.0, 0.0])
+    for c in (told, untold):
+        c.reset(x[0], x[1])
+    for _ in range(100):  # the motor only ever gets half of what is asked, as a 5 V AO clip would do
+        u = told.step(float(x[0]), float(x[1]), 0.0)
+        untold.step(float(x[0]), float(x[1]), 0.0)
+        applied = 0.5 * u
+        told.applied(applied)
+        untold.applied(u)
+        x_read = x
+        x = design.Ad @ x + design.Bd.ravel() * applied
+    err_told = np.max(np.abs(np.array([told.alpha_dot_hat, told.beta_dot_hat]) - x_read[2:]))
+    err_untold = np.max(np.abs(np.array([untold.alpha_dot_hat, untold.beta_dot_hat]) - x_read[2:]))
+    assert err_told < 1e-6 < err_untold
+
+
+def test_an_unknown_applied_voltage_falls_back_to_the_commanded_one(paper_config):
+    design = design_from_config(paper_config)
+    a, b = ObserverLqrController(design, 10.0), ObserverLqrController(design, 10.0)
+    for c in (a, b):
+        c.reset(0.0, 0.05)
+    ua, ub = a.step(0.0, 0.05, 0.0), b.step(0.0, 0.05, 0.0)
+    a.applied(float("nan"))
+    b.applied(ub)
+    assert a.step(0.001, 0.05, 0.0) == b.step(0.001, 0.05, 0.0)

@@ -42,6 +42,8 @@ def test_status_then_stop_over_the_socket(tmp_path):
                                      "latency_us_max", "compute_us_p99"}
         shown = cli("status", "--socket", str(sock), "--json")
         assert shown.returncode == 0 and '"state": "balancing"' in shown.stdout
+        by_config = cli("status", "--config", str(cfg), "--json")  # finds control.socket in the config
+        assert by_config.returncode == 0 and '"state": "balancing"' in by_config.stdout, by_config.stderr
         stop = cli("stop", "--socket", str(sock))
         assert stop.returncode == 0, stop.stderr
         _, err = daemon.communicate(timeout=10)
@@ -168,6 +170,23 @@ def test_stop_and_status_without_a_daemon_say_so(tmp_path):
         proc = cli(verb, "--socket", str(tmp_path / "nothing.sock"))
         assert proc.returncode == 1
         assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+        by_config = cli(verb, "--config", str(write_config(tmp_path)))
+        assert by_config.returncode == 1 and str(tmp_path / "control.sock") in by_config.stderr
+
+
+def test_the_default_socket_says_how_to_point_elsewhere():
+    proc = cli("status", env=env_with(HOME="/nonexistent"))
+    if proc.returncode == 0:
+        pytest.skip("a daemon really runs on the default socket here")
+    assert proc.returncode == 1 and "/run/rip-daemon/control.sock" in proc.stderr
+    assert "--socket PATH or --config FILE" in proc.stderr
+
+
+def test_start_on_a_virtual_clock_without_duration_is_refused(tmp_path):
+    proc = cli("start", "--config", str(write_config(tmp_path, realtime=False)))
+    assert proc.returncode == 2 and "--duration" in proc.stderr and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "control.sock").exists() and not (tmp_path / "telemetry.csv").exists()
 
 
 def test_a_latched_safety_fault_exits_4(tmp_path):
@@ -176,3 +195,19 @@ def test_a_latched_safety_fault_exits_4(tmp_path):
     assert proc.returncode == 4, proc.stderr
     rows, event = assert_clean_end(tmp_path, proc.stderr)
     assert "implausible reading" in event["fault"]
+
+
+def test_an_output_that_cannot_be_zeroed_says_so_and_exits_3(tmp_path):
+    """stuck_output: the plant keeps the last voltage; the daemon must not claim 0 V anywhere."""
+    from rip_daemon.service.logs import last_event
+
+    cfg = write_config(tmp_path, realtime=False, faults=[{"at": 2.0, "kind": "stuck_output"}])
+    proc = cli("start", "--config", str(cfg), "--duration", "3")
+    assert proc.returncode == 3, proc.stderr
+    critical = last_event(proc.stderr, "output unconfirmed")
+    assert critical is not None and critical["level"] == "critical"
+    rows = telemetry(tmp_path)
+    assert rows[-1]["state"] == "stopped" and rows[-1]["u"] == "nan"
+    assert proc.stdout.strip().splitlines()[-1].startswith(
+        "WARNING: the device did not confirm 0 V at the end: the motor may still be energised")
+    assert "output unconfirmed" in stopped_event(proc.stderr)["fault"]

@@ -11,7 +11,10 @@ import sys
 import pytest
 
 from hal.sim.config import FAULT_KINDS, FaultConfig
+from rip_daemon.run.clock import VirtualClock
+from rip_daemon.run.session import build_session, with_sim_driver
 from rip_daemon.run.simulate import run_simulation
+from rip_daemon.safety.faults import FaultKind
 from tests.conftest import PAPER_SIM, with_sim
 
 PAPER_REVERSE_UNDERSHOOT = 0.0966  # Section 4.1: 9.66 % of the step before each step
@@ -77,17 +80,67 @@ def test_integrals_match_the_telemetry(tmp_path, paper_config):
     assert result["integrals"]["x1_sq"] == pytest.approx(x1, rel=1e-3)
 
 
-@pytest.mark.parametrize("kind", FAULT_KINDS)
+@pytest.mark.parametrize("kind", [k for k in FAULT_KINDS if k != "stuck_output"])
 def test_each_injected_fault_ends_at_zero_volts_in_the_tick_it_is_detected(paper_config, tmp_path, kind):
     cfg = with_sim(paper_config, faults=(FaultConfig(at=2.0, kind=kind),))
     out = tmp_path / "run.csv"
-    result = run_simulation(cfg, duration=4.0, telemetry_path=str(out))
-    assert result["fault"], kind
+    applied: list[float] = []  # what the simulated motor really had, tick by tick (the device side)
+
+    class MotorProbe:
+        def poll(self, loop) -> None:
+            applied.append(loop.driver.applied_voltage)
+
+    session = build_session(with_sim_driver(cfg), VirtualClock(), engage_at_once=True,
+                            telemetry_path=str(out), services=[MotorProbe()])
+    session.run(4.0)
+    sup = session.loop.supervisor
+    assert sup.first_fault, kind
     rows = list(csv.DictReader(out.open()))
-    assert len(rows) == result["ticks"]
+    assert len(rows) == session.loop.ticks == len(applied) + 1  # + the final row, after the last poll
     i = next(i for i, r in enumerate(rows) if r["state"] == "fault")
-    assert float(rows[i]["u"]) == 0.0 and all(float(r["u"]) == 0.0 for r in rows[i:])
-    assert rows[i]["fault"] == result["fault"]  # the reason, in the telemetry and the JSON
+    assert applied[i] == 0.0 and all(v == 0.0 for v in applied[i:]), kind  # 0 V on the motor from that tick
+    assert abs(applied[i - 1]) > 0.0                                       # and it was driven before
+    # the CSV never claims a voltage the device did not confirm: 0, or NaN when it confirmed nothing
+    assert all(float(r["u"]) == 0.0 or math.isnan(float(r["u"])) for r in rows[i:])
+    if kind == "disconnect":  # the device's own watchdog cut the motor, but the host cannot know that
+        assert sup.first.kind is FaultKind.DRIVER_ERROR and sup.latest.kind is FaultKind.OUTPUT_UNCONFIRMED
+        assert rows[i]["fault"] == sup.fault_reason and math.isnan(float(rows[i]["u"]))
+    else:
+        assert rows[i]["fault"] == sup.first_fault  # the reason, in the telemetry
     t_fault = float(rows[i]["t"])
     expected_by = 2.0 + (cfg.limits.frozen_time if kind == "frozen_encoder" else 0.0)
     assert 2.0 <= t_fault <= expected_by + 1e-9, (kind, t_fault)
+
+
+def test_a_stuck_output_is_reported_as_unconfirmed_not_as_0_v(paper_config, tmp_path):
+    """The sim's `stuck_output` keeps the last voltage, as an ELVIS II AO without its host does."""
+    cfg = with_sim(paper_config, faults=(FaultConfig(at=2.0, kind="stuck_output"),))
+    out = tmp_path / "run.csv"
+    result = run_simulation(cfg, duration=3.0, telemetry_path=str(out))
+    assert result["fault"].startswith("driver error: sim driver: the output is stuck")
+    assert result["final_u_confirmed"] is False and result["final_state"] == "stopped"
+    rows = list(csv.DictReader(out.open()))
+    i = next(i for i, r in enumerate(rows) if r["state"] == "fault")
+    assert float(rows[i - 1]["u"]) != 0.0                     # driven up to the fault
+    assert all(math.isnan(float(r["u"])) for r in rows[i:])    # unknown from then on, never "0"
+    assert rows[i]["fault"].startswith("output unconfirmed: the device did not confirm 0 V")
+    assert rows[-1]["state"] == "stopped"
+
+
+def test_simulate_engages_at_once_anywhere_inside_the_fall_limit(paper_config):
+    """The paper's simulations start balancing at t = 0; 0.3 rad is outside engage_angle (0.1)."""
+    result = run_simulation(paper_config, duration=5.0, initial_state=(0.0, 0.3, 0.0, 0.0))
+    assert result["fell"] is False and result["fault"] is None
+    assert result["max_abs_beta"] == pytest.approx(0.3, abs=0.02)
+
+
+def test_fell_is_true_whenever_beta_passed_the_fall_limit(paper_config):
+    result = run_simulation(paper_config, duration=5.0, initial_state=(0.0, 0.55, 0.0, 0.0))
+    assert result["fell"] is True and result["fault"].startswith("fall")
+
+
+def test_an_initial_state_beyond_the_fall_limit_is_refused_naming_the_option():
+    proc = subprocess.run([sys.executable, "-m", "rip_daemon", "simulate", "--config", str(PAPER_SIM),
+                           "--initial-state", "0,0.7,0,0"], capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stderr.startswith("config error: --initial-state:")
+    assert len(proc.stderr.strip().splitlines()) == 1

@@ -83,7 +83,8 @@ def test_frozen_pendulum_encoder_while_balancing(paper_config):
     sup = Supervisor(paper_config.limits, T, engage_at_once=True)
     t = feed(sup, flicker(20))
     # arm moves, pendulum frozen, the controller still driving a small voltage (as it does blind)
-    t = feed(sup, [(0.001 * k, 0.0) for k in range(int(0.99 / T))], t, u=0.09)
+    just_under = int(round((paper_config.limits.frozen_time - 0.01) / T))
+    t = feed(sup, [(0.001 * k, 0.0) for k in range(just_under)], t, u=0.09)
     assert sup.state == State.BALANCING
     feed(sup, [(0.001 * k, 0.0) for k in range(4)], t, u=0.09)
     assert sup.state == State.FAULT and "pendulum count" in sup.fault_reason
@@ -135,6 +136,7 @@ FAULT_POLICY = {
     FaultKind.OVERRUN: (True, 4, "overrun"),
     FaultKind.NON_FINITE_OUTPUT: (True, 4, "non-finite output"),
     FaultKind.DRIVER_ERROR: (True, 3, "driver error"),
+    FaultKind.OUTPUT_UNCONFIRMED: (True, 3, "output unconfirmed"),
 }
 
 
@@ -201,3 +203,18 @@ def test_a_missed_reading_is_counted_and_the_held_one_checked(paper_config):
 
 def test_state_values_are_the_contract_strings():
     assert [s.value for s in State] == ["waiting_upright", "balancing", "fault", "stopped"]
+
+
+def test_an_unconfirmed_0_v_supersedes_a_latched_fault_and_survives_stop(paper_config):
+    seen = []
+    sup = Supervisor(paper_config.limits, T, engage_at_once=True, on_fault=seen.append)
+    sup.observe(0.0, 0.0, 0.0, 0.0)
+    sup.fault(0.1, FaultKind.ARM_LIMIT, "|alpha| = 2 rad")
+    sup.on_output_unconfirmed(0.105)
+    sup.on_output_unconfirmed(0.110)  # once is enough
+    assert sup.first.kind is FaultKind.ARM_LIMIT and sup.latest.kind is FaultKind.OUTPUT_UNCONFIRMED
+    assert sup.exit_code == 3 and [f.kind for f in seen] == [FaultKind.ARM_LIMIT, FaultKind.OUTPUT_UNCONFIRMED]
+    sup.stop()
+    sup.on_output_unconfirmed(0.2)
+    assert sup.state == State.STOPPED and sup.exit_code == 3
+    assert sup.fault_reason == "output unconfirmed: the device did not confirm 0 V: the motor may still be energised"

@@ -66,6 +66,9 @@ class _DifferenceLqrBase:
         self.beta_dot_hat = bd_hat
         return u
 
+    def applied(self, u: float) -> None:
+        """A differentiator needs no model of the input: nothing to advance."""
+
     def _velocities(self, da: float, db: float) -> tuple[float, float]:
         """Turn this tick's backward differences into the velocity estimates."""
         raise NotImplementedError

@@ -73,8 +73,10 @@ class SimDriver(Driver):
             alpha += ENCODER_JUMP_RAD
         return (alpha, beta)
 
-    def _write(self, volts: float) -> None:
+    def _write(self, volts: float) -> float:
         fault = self._active_fault()
+        if fault == "stuck_output":  # what an ELVIS II AO does when its host is gone: keeps its value
+            raise DriverIOError(f"sim driver: the output is stuck at {self._volts:.3f} V (injected stuck_output)")
         if fault == "disconnect":
             self._volts = 0.0  # the amplifier's own link-loss watchdog cuts the motor
             raise DriverIOError("sim driver: device disconnected")
@@ -83,13 +85,20 @@ class SimDriver(Driver):
         if volts != 0.0 and self._released_at > self._plant_t:
             self._released_at = self._plant_t  # the hand lets go once the motor starts working
         self._volts = volts
+        return volts
 
     def _close(self) -> None:
-        self._volts = 0.0
+        if self._active_fault() != "stuck_output":
+            self._volts = 0.0
 
     def ground_truth(self) -> tuple[float, float, float, float]:
         """The true state (hal.base.TruthSource): what telemetry records beside the readings."""
         return self._state  # type: ignore[return-value]
+
+    @property
+    def protections(self) -> tuple[str, ...]:
+        """A simulation energises nothing; say so rather than claim a protection."""
+        return ("simulated plant: no motor is energised",) if self.is_open else ()
 
     @property
     def plant_time(self) -> float:

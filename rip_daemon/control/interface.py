@@ -12,7 +12,9 @@ class Controller(Protocol):
 
     `step` returns the voltage it wants (already saturated at the configured limit); with
     `enabled` false it returns 0 V but keeps its estimators tracking the plant. After each step
-    the velocity estimates and whether the output saturated are readable as attributes.
+    the velocity estimates and whether the output saturated are readable as attributes; then
+    `applied` tells it the voltage the motor really got (what the driver confirmed; NaN when
+    the driver could not say), which is what its estimators must integrate.
     """
 
     alpha_dot_hat: float
@@ -24,5 +26,9 @@ class Controller(Protocol):
         ...
 
     def step(self, alpha: float, beta: float, r: float, enabled: bool = True) -> float:
-        """One tick: estimate, compute the voltage, advance the estimators; returns the voltage."""
+        """One tick: estimate and compute the voltage; returns the voltage."""
+        ...
+
+    def applied(self, u: float) -> None:
+        """The voltage the motor got this tick: advance the estimators with it."""
         ...

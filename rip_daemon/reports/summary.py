@@ -60,7 +60,7 @@ class RunSummary:
     """Accumulates what `simulate --json` and the daemon's end-of-run summary report."""
 
     def __init__(self, schedule: StepSchedule, period_s: float, settle_band: float = SETTLE_BAND_RAD,
-                 window_end: float = math.inf) -> None:
+                 window_end: float = math.inf, fall_angle: float = math.inf) -> None:
         self.period = period_s
         self.band = settle_band
         self.ticks = 0
@@ -69,6 +69,8 @@ class RunSummary:
         self.max_abs_beta = 0.0
         self.max_abs_u = 0.0
         self._after_fault = False
+        self._fall_angle = fall_angle
+        self.passed_fall_angle = False   # |beta| ever beyond limits.pendulum_angle, balancing or not
         self.x1_sq = self.x2_sq = self.u_abs = self.u_sq = 0.0
         steps = schedule.steps
         self._windows = [
@@ -84,10 +86,14 @@ class RunSummary:
         max_abs_beta covers the run up to and including the first tick in `fault`.
         """
         self.ticks += 1
+        if abs(beta) > self._fall_angle:
+            self.passed_fall_angle = True
         if not self._after_fault:  # what a fallen pendulum does once the motor is off is not the controller's
             if abs(beta) > self.max_abs_beta and math.isfinite(beta):
                 self.max_abs_beta = abs(beta)
             self._after_fault = fault
+        if not math.isfinite(u):  # the device did not confirm a voltage: nothing to add up
+            return
         if abs(u) > self.max_abs_u:
             self.max_abs_u = abs(u)
         if saturated:

@@ -58,7 +58,8 @@ class ControlLoop:
         self.r = 0.0
         self.alpha = math.nan
         self.beta = math.nan
-        self.u = 0.0
+        self.u = 0.0                      # the voltage the driver confirmed last (NaN: unknown)
+        self.final_u_confirmed: Optional[bool] = None   # set by the final tick
         self._truth = driver.ground_truth if isinstance(driver, TruthSource) else None
         self._observer_started = False
 
@@ -129,22 +130,33 @@ class ControlLoop:
         t_ref = t - sup.engaged_at if balancing and sup.engaged_at is not None else None
         r = self.schedule(t_ref) if t_ref is not None else 0.0
         u = 0.0
-        if math.isfinite(alpha) and math.isfinite(beta):  # a NaN must not reach the observer's state
+        stepped = math.isfinite(alpha) and math.isfinite(beta)  # a NaN must not reach the observer's state
+        if stepped:
             if not self._observer_started:  # zero velocity estimates at the first reading
                 ctrl.reset(alpha, beta)
                 self._observer_started = True
             u = ctrl.step(alpha, beta, r, enabled=balancing)
-        u = self._write(t, sup.output(t, u))
+        u = self._write(t, sup.output(t, u))  # what the motor really gets (NaN: unknown)
+        if stepped:
+            ctrl.applied(u)
         saturated = ctrl.saturated and balancing
         self._record(t, r, alpha, beta, u, late, wall_started, t_ref, balancing, saturated)
 
     def _write(self, t: float, u: float) -> float:
+        """Write `u`; returns the voltage the driver confirmed, 0 after a failed write that a
+        safe-off could repair, NaN when the device confirmed nothing."""
         try:
             return self.driver.write(u)
         except HalError as exc:
             self.supervisor.on_driver_error(t, exc)
-            self.driver.safe_off()  # the supervisor's answer to a driver fault is 0 V
+            return self._cut(t)  # the supervisor's answer to a driver fault is 0 V
+
+    def _cut(self, t: float) -> float:
+        """0 V by the driver's shortest path; NaN, and a latched fault, when it is not confirmed."""
+        if self.driver.safe_off():
             return 0.0
+        self.supervisor.on_output_unconfirmed(t)
+        return math.nan
 
     def _record(self, t: float, r: float, alpha: float, beta: float, u: float, late: float,
                 wall_started: float, t_ref: Optional[float], balancing: bool, saturated: bool) -> None:
@@ -168,9 +180,11 @@ class ControlLoop:
         self.supervisor.on_timing(t, missed, self.overruns)
 
     def _final_tick(self, t: float) -> None:
-        """Stop: 0 V on the motor, then one last row with u = 0 and state `stopped`."""
+        """Stop: 0 V on the motor, then one last row, state `stopped`, with u = 0 when the device
+        confirmed it (NaN and a latched output_unconfirmed fault when it did not)."""
         wall_started = time.perf_counter()
-        self.driver.safe_off()  # first: nothing below may stand between the stop and 0 V
+        u = self._cut(t)  # first: nothing below may stand between the stop and 0 V
+        self.final_u_confirmed = u == 0.0
         self.supervisor.stop(self.stop_reason or "stopped")
         try:
             alpha, beta = self.driver.read()
@@ -178,4 +192,4 @@ class ControlLoop:
             alpha, beta = exc.held
         except Exception:  # noqa: BLE001 - the last row is best effort; an earlier error is what matters
             alpha = beta = math.nan
-        self._record(t, self.r, alpha, beta, 0.0, 0.0, wall_started, None, False, False)
+        self._record(t, self.r, alpha, beta, u, 0.0, wall_started, None, False, False)

@@ -26,7 +26,7 @@ from rip_daemon.errors import DesignError
 from rip_daemon.reports.summary import RunSummary
 from rip_daemon.run.clock import Clock
 from rip_daemon.run.loop import ControlLoop, Service
-from rip_daemon.safety.supervisor import StateChange, Supervisor
+from rip_daemon.safety.supervisor import FaultSeen, StateChange, Supervisor
 from rip_daemon.schema import ConfigError
 from rip_daemon.service.telemetry import TelemetryWriter
 
@@ -98,6 +98,8 @@ class Session:
         """
         try:
             with self.driver:
+                if self.loop.telemetry is not None:
+                    self.loop.telemetry.start()  # only now is an earlier file at the path rotated away
                 if on_open is not None:
                     on_open(self)
                 return self.loop.run(duration)
@@ -109,6 +111,7 @@ class Session:
 def build_session(config: Config, clock: Clock, *, engage_at_once: bool = False,
                   telemetry_path: Optional[str] = None, summary_window_end: float = math.inf,
                   services: Sequence[Service] = (), on_state_change: StateChange | None = None,
+                  on_fault: FaultSeen | None = None,
                   on_overrun: Callable[[float, int], None] | None = None,
                   design: Optional[Design] = None, telemetry_label: str = "telemetry.path",
                   controller_factory: Optional[ControllerFactory] = None) -> Session:
@@ -124,16 +127,17 @@ def build_session(config: Config, clock: Clock, *, engage_at_once: bool = False,
     schedule = StepSchedule(config.reference.steps)
     supervisor = Supervisor(config.limits, config.period_s, engage_at_once=engage_at_once,
                             max_consecutive_overruns=config.loop.max_consecutive_overruns,
-                            on_change=on_state_change)
+                            on_change=on_state_change, on_fault=on_fault)
     controller = (controller_factory or ObserverLqrController)(design, limit)
     telemetry = None
     if telemetry_path:
         try:
-            telemetry = TelemetryWriter(telemetry_path)
+            telemetry = TelemetryWriter(telemetry_path, keep=config.telemetry.keep)  # claims the path (lock)
         except OSError as exc:
             raise ConfigError(telemetry_label, f"cannot write {telemetry_path} ({exc.strerror or exc})") from None
     loop = ControlLoop(driver=driver, controller=controller, schedule=schedule, supervisor=supervisor,
                        clock=clock, period_s=config.period_s, telemetry=telemetry,
-                       summary=RunSummary(schedule, config.period_s, window_end=summary_window_end),
+                       summary=RunSummary(schedule, config.period_s, window_end=summary_window_end,
+                                          fall_angle=config.limits.pendulum_angle),
                        services=services, on_overrun=on_overrun)
     return Session(config=config, design=design, loop=loop)

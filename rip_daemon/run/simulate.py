@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, Optional, Sequence
 
@@ -10,6 +11,7 @@ from rip_daemon.jsonable import plain
 from rip_daemon.run.clock import VirtualClock
 from rip_daemon.run.session import (ControllerFactory, PlantKind, build_session, default_duration,
                                     design_from_config, with_sim_driver)
+from rip_daemon.schema import ConfigError
 
 
 def run_simulation(config: Config, *, duration: Optional[float] = None, plant: Optional[PlantKind] = None,
@@ -23,7 +25,13 @@ def run_simulation(config: Config, *, duration: Optional[float] = None, plant: O
     Raises ConfigError/DesignError before anything runs. `controller_factory` runs another
     `Controller` in the same loop, for the experiments that compare velocity estimators.
     """
+    given = initial_state is not None
     config = with_sim_driver(config, initial_state, plant)
+    beta0 = config.driver.settings.initial_state[1]
+    if abs(math.remainder(beta0, 2.0 * math.pi)) > config.limits.pendulum_angle:
+        raise ConfigError("--initial-state" if given else "driver.sim.initial_state",
+                          f"the pendulum starts at beta = {beta0:g} rad, beyond limits.pendulum_angle "
+                          f"{config.limits.pendulum_angle:g}: balancing cannot start there")
     duration = default_duration(config) if duration is None else duration
     design = design_from_config(config)
     session = build_session(config, VirtualClock(), engage_at_once=True, telemetry_path=telemetry_path,
@@ -43,9 +51,11 @@ def run_simulation(config: Config, *, duration: Optional[float] = None, plant: O
         "plant": sim.dynamics,
         "rate_hz": config.loop.rate_hz,
         "initial_state": list(sim.initial_state),
-        "fell": sup.falls > 0,
+        "fell": sup.falls > 0 or loop.summary.passed_fall_angle,
         "fault": sup.first_fault,
+        "fault_kind": sup.first.kind.key if sup.first is not None else None,
         "final_state": sup.state,
+        "final_u_confirmed": loop.final_u_confirmed,
     }
     result.update(loop.summary.as_dict())
     result["telemetry"] = telemetry_path

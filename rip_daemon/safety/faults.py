@@ -33,11 +33,19 @@ class FaultKind(Enum):
     OVERRUN = ("overrun", True, EXIT_FAULT)
     NON_FINITE_OUTPUT = ("non-finite output", True, EXIT_FAULT)
     DRIVER_ERROR = ("driver error", True, EXIT_DRIVER)
+    # The device did not confirm 0 V: the motor may still be energised. It supersedes any
+    # latched fault, because it is what a person at the rig must know first.
+    OUTPUT_UNCONFIRMED = ("output unconfirmed", True, EXIT_DRIVER)
 
     def __init__(self, label: str, latches: bool, exit_code: int) -> None:
         self.label = label
         self.latches = latches
         self.exit_code = exit_code
+
+    @property
+    def key(self) -> str:
+        """The kind as machines read it (status and simulate JSON `fault_kind`), e.g. `output_unconfirmed`."""
+        return self.name.lower()
 
 
 @dataclass(frozen=True)

@@ -25,16 +25,21 @@ from rip_daemon.safety.faults import Fault, FaultKind, State
 _RATE_FILTER_S = 0.05  # time constant of the "held still" rate estimate
 
 StateChange = Callable[[State, State, str], None]
+FaultSeen = Callable[[Fault], None]
 
 
 class Supervisor:
     """Checks every reading and event, decides the state and the voltage that may be written."""
 
     def __init__(self, limits: LimitsConfig, period_s: float, *, engage_at_once: bool = False,
-                 max_consecutive_overruns: int = 3, on_change: StateChange | None = None) -> None:
+                 max_consecutive_overruns: int = 3, on_change: StateChange | None = None,
+                 on_fault: FaultSeen | None = None) -> None:
         self.limits = limits
         self.period_s = period_s
-        self.engage_hold = 0.0 if engage_at_once else limits.engage_hold
+        self.engage_hold = limits.engage_hold
+        # `simulate`: the paper's simulations start balancing at t = 0 from any state inside the
+        # fall limit; only that first engagement skips the hold (after a fall it applies as usual)
+        self._engage_at_once = engage_at_once
         self.max_consecutive_overruns = max_consecutive_overruns
         self.state = State.WAITING
         self.latest: Optional[Fault] = None      # the latest fault, kept for `status`
@@ -45,6 +50,7 @@ class Supervisor:
         self.consecutive_late = 0                # late ticks in a row, as the loop reported them
         self.engaged_at: Optional[float] = None  # reference time origin
         self._on_change = on_change
+        self._on_fault = on_fault
         self._prev: tuple[float, float] | None = None
         self._rate_a = 0.0
         self._rate_b = 0.0
@@ -125,6 +131,13 @@ class Supervisor:
         """A read or write failed: a latched driver fault (exit 3)."""
         return self.fault(t, FaultKind.DRIVER_ERROR, str(error))
 
+    def on_output_unconfirmed(self, t: float) -> State:
+        """The device did not confirm 0 V: a latched fault (exit 3) that supersedes any other."""
+        if self.latest is not None and self.latest.kind is FaultKind.OUTPUT_UNCONFIRMED:
+            return self.state
+        return self.fault(t, FaultKind.OUTPUT_UNCONFIRMED,
+                          "the device did not confirm 0 V: the motor may still be energised")
+
     def on_timing(self, t: float, missed_periods: int, missed_in_all: int) -> State:
         """How late this tick started: `missed_periods` whole periods (0: on time)."""
         if missed_periods == 0:
@@ -146,17 +159,22 @@ class Supervisor:
         return u
 
     def fault(self, t: float, kind: FaultKind, detail: str) -> State:
-        """Enter `fault` (0 V from this tick on); a latched fault lasts until stop and keeps its reason."""
-        if self.state is State.STOPPED or self.latched:
+        """Enter `fault` (0 V from this tick on); a latched fault lasts until stop and keeps its
+        reason, unless the output itself is unconfirmed (that one is reported even after stop)."""
+        unconfirmed = kind is FaultKind.OUTPUT_UNCONFIRMED
+        if (self.state is State.STOPPED or self.latched) and not unconfirmed:
             return self.state
         fault = Fault(kind, t, detail)
         self.latest = fault
         if self.first is None:
             self.first = fault
-        self.latched = kind.latches
+        self.latched = self.latched or kind.latches
         self._fault_until = t + self.limits.fall_holdoff
         self.engaged_at = None
-        self._change(State.FAULT, fault.reason)
+        if self._on_fault is not None:
+            self._on_fault(fault)
+        if self.state is not State.STOPPED:
+            self._change(State.FAULT, fault.reason)
         return self.state
 
     def stop(self, reason: str = "stopped") -> None:
@@ -167,6 +185,9 @@ class Supervisor:
     # ----- helpers ---------------------------------------------------------------------
     def _may_engage(self, t: float, alpha: float, beta: float) -> bool:
         lim = self.limits
+        if self._engage_at_once:
+            self._engage_at_once = False
+            return abs(beta) <= lim.pendulum_angle and abs(alpha) < lim.arm_angle
         upright = abs(beta) < lim.engage_angle and abs(alpha) < lim.arm_angle
         still = max(abs(self._rate_a), abs(self._rate_b)) < lim.engage_still_rate
         if self.engage_hold == 0.0:
@@ -194,6 +215,7 @@ class Supervisor:
         # equilibrium with exactly 0 V stays that still, and then nothing is being driven blind.
         if db != 0.0 or u_applied == 0.0:
             self._beta_still_since = t
+
         if da != 0.0 or abs(u_applied) < lim.frozen_voltage:
             self._alpha_still_since = t
         if t - self._beta_still_since >= lim.frozen_time - 1e-9:

@@ -13,11 +13,12 @@ from dataclasses import dataclass
 from typing import Any, Optional
 
 from rip_daemon.config import Config
+from rip_daemon.errors import UsageError
 from rip_daemon.jsonable import plain
 from rip_daemon.run.clock import MonotonicClock, VirtualClock
 from rip_daemon.run.loop import ControlLoop
 from rip_daemon.run.session import Session, build_session, design_from_config
-from rip_daemon.safety.faults import State
+from rip_daemon.safety.faults import Fault, FaultKind, State
 from rip_daemon.service.control_socket import ControlServer, ControlSocketError
 from rip_daemon.service.logs import Throttle, get_logger
 from rip_daemon.service.realtime import RealtimeState, apply_realtime
@@ -39,9 +40,11 @@ def status_of(loop: ControlLoop) -> dict[str, Any]:
         "u": loop.u,
         "r": loop.r,
         "fault": sup.fault_reason,
+        "fault_kind": sup.latest.kind.key if sup.latest is not None else None,
         "fault_latched": sup.latched,
         "falls": sup.falls,
         "missed_readings": sup.missed_readings,
+        "protections": list(loop.driver.protections),
         "timing": {
             "rate_hz": 1.0 / loop.period_s,
             "ticks": loop.ticks,
@@ -60,21 +63,30 @@ class StartResult:
     stop_reason: str
     status: dict[str, Any]
     telemetry_rows: Optional[int]
+    final_u_confirmed: bool = True     # False: the device never confirmed the final 0 V
 
 
 def run_daemon(config: Config, *, duration: Optional[float] = None,
                socket_path: Optional[str] = None) -> StartResult:
     """Run until stopped; raises DriverOpenError (exit 3) before energising anything on a bad device."""
     log = get_logger()
-    design = design_from_config(config)
     sim = config.driver.kind == "sim"
     lockstep = sim and not config.driver.settings.realtime
+    if lockstep and duration is None:
+        raise UsageError("start: driver.sim.realtime is false, so the loop runs on a virtual clock as fast as the "
+                         "CPU allows and would never end; give --duration S, or set driver.sim.realtime: true")
+    design = design_from_config(config)
     clock = VirtualClock() if lockstep else MonotonicClock()
     overrun_log = Throttle(1.0)
 
     def on_state_change(old: State, new: State, why: str) -> None:
         event = log.warning if new is State.FAULT else log.info
         event("state", old=old, new=new, reason=why)
+
+    def on_fault(fault: Fault) -> None:
+        if fault.kind is FaultKind.OUTPUT_UNCONFIRMED:
+            log.critical("output unconfirmed", t=round(fault.t, 3), reason=fault.reason,
+                         driver=config.driver.kind)
 
     def on_overrun(t: float, missed: int) -> None:
         if overrun_log.ready(t):
@@ -90,7 +102,7 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
         raise ControlSocketInUse(str(exc)) from None
     try:
         session = build_session(config, clock, telemetry_path=config.telemetry.path,
-                                services=[server, notifier], on_state_change=on_state_change,
+                                services=[server, notifier], on_state_change=on_state_change, on_fault=on_fault,
                                 on_overrun=on_overrun, design=design)
     except BaseException:
         server.close()  # nothing ran: leave no socket behind
@@ -111,6 +123,13 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
                  limits=dict(voltage=config.limits.voltage, pendulum_angle=config.limits.pendulum_angle,
                              arm_angle=config.limits.arm_angle, engage_angle=config.limits.engage_angle),
                  telemetry=config.telemetry.path, socket=server.path)
+        protections = list(opened.driver.protections)
+        if protections:
+            log.info("protections", armed=protections,
+                     meaning="what stops the motor on the device side if this host dies")
+        else:
+            log.warning("protections", armed=[], meaning="nothing on the device side stops the motor if this "
+                        "host dies; see docs/hardware.md")
         if not lockstep:
             rt = apply_realtime(config.loop.realtime)
             log.info("realtime", applied=rt.applied, refused=rt.refused)
@@ -134,7 +153,8 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
              ticks=loop.ticks, overruns=loop.overruns, falls=loop.supervisor.falls,
              telemetry_rows=loop.telemetry.rows if loop.telemetry else None,
              latency_us_p99=status["timing"]["latency_us_p99"])
-    return StartResult(code, reason, status, loop.telemetry.rows if loop.telemetry else None)
+    return StartResult(code, reason, status, loop.telemetry.rows if loop.telemetry else None,
+                       bool(loop.final_u_confirmed))
 
 
 def summary_text(result: StartResult) -> str:
@@ -148,4 +168,7 @@ def summary_text(result: StartResult) -> str:
     ]
     if result.telemetry_rows is not None:
         lines.append(f"telemetry rows {result.telemetry_rows}")
+    if not result.final_u_confirmed:
+        lines.append("WARNING: the device did not confirm 0 V at the end: the motor may still be energised. "
+                     "Switch the amplifier off at the rig, then run `rip-daemon safe-off`.")
     return "\n".join(lines)

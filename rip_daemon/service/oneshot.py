@@ -20,12 +20,12 @@ def _driver(config: Config) -> Driver:
 
 
 def safe_off(config: Config) -> str:
-    """Open the driver, write 0 V, close; returns a sentence saying it was done."""
-    with _driver(config) as driver:  # open raises DriverOpenError (exit 3) with a clear sentence
-        ok = driver.safe_off()
-    if not ok:
-        raise DriverIOError(f"{config.driver.kind} driver: the device did not accept 0 V")
-    return f"safe-off: 0 V written to the {config.driver.kind} driver"
+    """0 V by the driver's shortest path (only what drives the motor is opened, never the
+    encoders); returns a sentence saying it was done, raises a HalError (exit 3) when not."""
+    if not _driver(config).safe_off_minimal():  # DriverOpenError with a clear sentence if unreachable
+        raise DriverIOError(f"{config.driver.kind} driver: the device did not confirm 0 V: "
+                            f"the motor may still be energised")
+    return f"safe-off: 0 V written to the {config.driver.kind} driver and confirmed"
 
 
 def probe(config: Config, *, duration: Optional[float], rate_hz: float) -> None:
