@@ -152,7 +152,8 @@ class Driver(ABC):
         if not math.isfinite(volts):
             raise DriverIOError(f"{self.kind} driver: refusing non-finite voltage {volts!r}")
         applied = self._write(clamp_voltage(volts, self._context.voltage_limit))
-        self._last_written = applied
+        if applied == applied:  # NaN: the device confirmed nothing, the last confirmed value stands
+            self._last_written = applied
         return applied
 
     @property

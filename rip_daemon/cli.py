@@ -127,7 +127,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except BrokenPipeError:  # e.g. `rip-daemon simulate | head`: the reader left, nothing to say
         sys.stderr.close()
         return 0
-    except OSError as exc:  # e.g. the telemetry disk filled up; the motor is already at 0 V
+    except OSError as exc:  # e.g. a telemetry file that cannot be claimed or read; nothing was driven
         print(f"rip-daemon: {exc}", file=sys.stderr)
         return EXIT_FAILURE
 

@@ -80,9 +80,10 @@ class LimitsConfig:
     engage_still_rate: float = field(default=1.0, metadata={"positive": True})  # rad/s, "held nearly still"
     fall_holdoff: float = field(default=2.0, metadata={"non_negative": True})
     frozen_voltage: float = field(default=2.0, metadata={"positive": True})  # arm must move under this
-    # s without a count change. Balancing on the sim held one pendulum count for up to 0.27 s
-    # (benchmarks/frozen_encoder.py); a frozen reading lets the pendulum pass 0.6 rad after
-    # 0.4-0.7 s. 0.5 s keeps a 1.8x margin over the longest normal hold.
+    # s without a count change. Balancing on the sim held one pendulum count for up to 0.345 s in
+    # a simulated hour (benchmarks/frozen_encoder.py); a frozen reading lets the pendulum pass
+    # 0.6 rad after 0.4-0.7 s. 0.5 s keeps a 1.45x margin over that hold, and still comes after
+    # the fall in 2 of 10 injected cases (during a step): see docs/design.md.
     frozen_time: float = field(default=0.5, metadata={"positive": True})
     max_jump: float = field(default=0.5, metadata={"positive": True})  # rad in one tick
 

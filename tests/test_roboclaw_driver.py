@@ -27,6 +27,7 @@ from hal.sim.config import SimConfig
 from rip_daemon.run.clock import VirtualClock
 from rip_daemon.config import Config, DriverConfig, load_config
 from rip_daemon.run.session import Session, build_session, design_from_config
+from rip_daemon.safety.faults import FaultKind
 from tests.roboclaw_emulator import ENCODER_READS, RoboclawEmulator
 
 REPO = Path(__file__).resolve().parent.parent
@@ -698,3 +699,30 @@ def test_a_battery_below_2_v_while_running_is_a_fault(make_rig) -> None:
         assert rig.emulator.duty == 0
     finally:
         drv.close()
+
+
+# ----- what is reported is what the device confirmed ---------------------------------------
+def test_an_unacknowledged_duty_is_reported_as_unknown_not_as_applied(make_rig) -> None:
+    rig = make_rig()
+    reported: list[float] = []
+
+    class Reported:
+        def poll(self, loop) -> None:
+            reported.append(loop.u)
+
+    session = rig.session(services=(At(1.0, lambda: rig.emulator.late_acks(1)), Reported()))
+    run(session, 2.0)
+    assert session.loop.supervisor.first_fault is None, rig.changes
+    assert session.driver.stats.failed_writes == 1
+    assert sum(1 for u in reported if math.isnan(u)) == 1   # that one tick: unknown, not the asked volts
+
+
+def test_a_link_given_up_after_an_acknowledged_0_v_is_not_reported_as_energised(make_rig) -> None:
+    """Encoder reads go unanswered, writes still work: the link ends with 0 V acknowledged."""
+    rig = make_rig()
+    session = rig.session(services=(At(1.0, lambda: rig.emulator.stop_answering(ENCODER_READS)),))
+    run(session, 2.0)
+    sup = session.loop.supervisor
+    assert sup.first.kind is FaultKind.DRIVER_ERROR and "0 V sent and acknowledged" in sup.first_fault
+    assert sup.latest.kind is FaultKind.DRIVER_ERROR and session.loop.final_u_confirmed is True
+    assert rig.emulator.duty == 0 and sup.exit_code == 3

@@ -119,6 +119,18 @@ def test_a_stuck_output_is_reported_as_unconfirmed_not_as_0_v(paper_config, tmp_
     result = run_simulation(cfg, duration=3.0, telemetry_path=str(out))
     assert result["fault"].startswith("driver error: sim driver: the output is stuck")
     assert result["final_u_confirmed"] is False and result["final_state"] == "stopped"
+    # the device side: the simulated motor really keeps a voltage after the fault and after the end
+    applied: list[float] = []
+
+    class MotorProbe:
+        def poll(self, loop) -> None:
+            applied.append(loop.driver.applied_voltage)
+
+    session = build_session(with_sim_driver(cfg), VirtualClock(), engage_at_once=True, services=[MotorProbe()])
+    session.run(3.0)
+    stuck_from = int(round(2.0 / cfg.period_s))
+    assert applied[stuck_from] != 0.0 and len(set(applied[stuck_from:])) == 1   # held, whatever is written
+    assert session.driver.applied_voltage == applied[stuck_from]                # still, after close
     rows = list(csv.DictReader(out.open()))
     i = next(i for i, r in enumerate(rows) if r["state"] == "fault")
     assert float(rows[i - 1]["u"]) != 0.0                     # driven up to the fault

@@ -205,7 +205,7 @@ def test_state_values_are_the_contract_strings():
     assert [s.value for s in State] == ["waiting_upright", "balancing", "fault", "stopped"]
 
 
-def test_an_unconfirmed_0_v_supersedes_a_latched_fault_and_survives_stop(paper_config):
+def test_an_unconfirmed_0_v_supersedes_a_latched_fault(paper_config):
     seen = []
     sup = Supervisor(paper_config.limits, T, engage_at_once=True, on_fault=seen.append)
     sup.observe(0.0, 0.0, 0.0, 0.0)
@@ -215,6 +215,5 @@ def test_an_unconfirmed_0_v_supersedes_a_latched_fault_and_survives_stop(paper_c
     assert sup.first.kind is FaultKind.ARM_LIMIT and sup.latest.kind is FaultKind.OUTPUT_UNCONFIRMED
     assert sup.exit_code == 3 and [f.kind for f in seen] == [FaultKind.ARM_LIMIT, FaultKind.OUTPUT_UNCONFIRMED]
     sup.stop()
-    sup.on_output_unconfirmed(0.2)
-    assert sup.state == State.STOPPED and sup.exit_code == 3
+    assert sup.state == State.STOPPED and sup.exit_code == 3  # stopping does not clear it
     assert sup.fault_reason == "output unconfirmed: the device did not confirm 0 V: the motor may still be energised"

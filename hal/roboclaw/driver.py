@@ -21,6 +21,7 @@ acknowledged, the serial timeout re-armed, close; nothing is read.
 from __future__ import annotations
 
 import logging
+import math
 from typing import Optional
 
 from hal.base import Driver, DriverContext
@@ -106,14 +107,18 @@ class RoboclawDriver(Driver):
     def _write(self, volts: float) -> float:
         """Volts -> signed duty of the present supply; returns the volts that duty applies (at the
         supply it was computed with: a battery read after it counts from the next write)."""
-        health = self._health
+        health, link = self._health, self._link
         supply = health.supply
         duty = p.volts_to_duty(self._config.motor_sign * volts, supply)
         if duty != 0 and health.fault is not None:
             raise DriverIOError(health.fault)  # latched: a device in error is never driven again
-        self._link.write_duty(duty)
+        if duty == 0 and not link.port_open and link.zero_acknowledged:
+            return 0.0  # the link was given up after the device acknowledged 0 V: it is off, and stays so
+        link.write_duty(duty)
         if health.fault is None:
             self._check_health(duty)
+        if link.duty_unconfirmed:
+            return math.nan  # not acknowledged: the device may run it, or still the previous duty
         return self._config.motor_sign * duty * supply / p.DUTY_MAX
 
     def _check_health(self, duty: int) -> None:

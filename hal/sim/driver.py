@@ -96,11 +96,6 @@ class SimDriver(Driver):
         return self._state  # type: ignore[return-value]
 
     @property
-    def protections(self) -> tuple[str, ...]:
-        """A simulation energises nothing; say so rather than claim a protection."""
-        return ("simulated plant: no motor is energised",) if self.is_open else ()
-
-    @property
     def plant_time(self) -> float:
         return self._plant_t
 

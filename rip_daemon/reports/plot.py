@@ -25,7 +25,7 @@ def read_telemetry(path: str | Path) -> dict[str, list]:
     name = str(path)
     with open(path, newline="", encoding="ascii", errors="strict") as f:
         try:
-            reader = csv.reader(f)
+            reader = csv.reader(_whole_lines(f))
             header = next(reader, None)
             if header is None:
                 raise UsageError(f"{name} is empty: not a telemetry file")
@@ -39,9 +39,8 @@ def read_telemetry(path: str | Path) -> dict[str, list]:
             for row in reader:
                 if not row:
                     continue
-                if len(row) > len(header):
+                if len(row) != len(header):
                     raise UsageError(f"{name} line {reader.line_num}: {len(row)} fields, the header has {len(header)}")
-                row += [""] * (len(header) - len(row))   # a cut last row: what it lacks is missing
                 for i, col in index:
                     value = row[i]
                     if col in _TEXT:
@@ -53,6 +52,14 @@ def read_telemetry(path: str | Path) -> dict[str, list]:
         except csv.Error as exc:
             raise UsageError(f"{name} is not a readable CSV ({first_line(exc, 80)})") from None
     return cols
+
+
+def _whole_lines(f):
+    """The file's lines, without a last one that has no newline: a row cut by a crash is dropped
+    whole, never read as a shorter number."""
+    for line in f:
+        if line.endswith("\n"):
+            yield line
 
 
 def _number(text: str, name: str, line: int, col: str) -> float:

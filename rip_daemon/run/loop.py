@@ -137,8 +137,8 @@ class ControlLoop:
                 self._observer_started = True
             u = ctrl.step(alpha, beta, r, enabled=balancing)
         u = self._write(t, sup.output(t, u))  # what the motor really gets (NaN: unknown)
-        if stepped:
-            ctrl.applied(u)
+        if stepped:  # unknown (NaN): the last voltage the device confirmed is the best guess there is
+            ctrl.applied(u if u == u else self.driver.last_written)
         saturated = ctrl.saturated and balancing
         self._record(t, r, alpha, beta, u, late, wall_started, t_ref, balancing, saturated)
 

@@ -160,9 +160,8 @@ class Supervisor:
 
     def fault(self, t: float, kind: FaultKind, detail: str) -> State:
         """Enter `fault` (0 V from this tick on); a latched fault lasts until stop and keeps its
-        reason, unless the output itself is unconfirmed (that one is reported even after stop)."""
-        unconfirmed = kind is FaultKind.OUTPUT_UNCONFIRMED
-        if (self.state is State.STOPPED or self.latched) and not unconfirmed:
+        reason, unless the output itself is unconfirmed: that one supersedes it."""
+        if self.state is State.STOPPED or (self.latched and kind is not FaultKind.OUTPUT_UNCONFIRMED):
             return self.state
         fault = Fault(kind, t, detail)
         self.latest = fault
@@ -173,8 +172,7 @@ class Supervisor:
         self.engaged_at = None
         if self._on_fault is not None:
             self._on_fault(fault)
-        if self.state is not State.STOPPED:
-            self._change(State.FAULT, fault.reason)
+        self._change(State.FAULT, fault.reason)
         return self.state
 
     def stop(self, reason: str = "stopped") -> None:

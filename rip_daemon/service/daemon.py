@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any, Optional
 
 from rip_daemon.config import Config
-from rip_daemon.errors import UsageError
+from rip_daemon.errors import EXIT_FAILURE, EXIT_OK, UsageError
 from rip_daemon.jsonable import plain
 from rip_daemon.run.clock import MonotonicClock, VirtualClock
 from rip_daemon.run.loop import ControlLoop
@@ -63,6 +63,7 @@ class StartResult:
     stop_reason: str
     status: dict[str, Any]
     telemetry_rows: Optional[int]
+    telemetry_error: Optional[str] = None  # the telemetry file could not be finished (exit 1)
     final_u_confirmed: bool = True     # False: the device never confirmed the final 0 V
 
 
@@ -111,8 +112,7 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
     rt: Optional[RealtimeState] = None
 
     def on_open(opened: Session) -> None:
-        """The driver is open at 0 V: say what it found, then take the real-time measures."""
-        nonlocal rt
+        """The driver is open at 0 V: say what it found (quickly: a device watchdog may be armed)."""
         for message in getattr(opened.driver, "messages", ()):
             log.info("driver", message=message)
         for message in getattr(opened.driver, "warnings", ()):
@@ -127,19 +127,28 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
         if protections:
             log.info("protections", armed=protections,
                      meaning="what stops the motor on the device side if this host dies")
-        else:
+        elif not sim:  # a simulation has no motor to protect
             log.warning("protections", armed=[], meaning="nothing on the device side stops the motor if this "
                         "host dies; see docs/hardware.md")
-        if not lockstep:
-            rt = apply_realtime(config.loop.realtime)
+        if rt is not None:  # taken before the open, reported once the run is real
             log.info("realtime", applied=rt.applied, refused=rt.refused)
 
     previous_handlers = {}
+    telemetry_error: Optional[str] = None
     try:
         # Signals first: a stop asked for while the device opens ends the run at its first tick.
         for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):  # no reload: SIGHUP stops at 0 V
             previous_handlers[sig] = signal.signal(sig, lambda s, _f: loop.request_stop(signal.Signals(s).name))
-        reason = session.run(duration, on_open=on_open)  # ends at 0 V, driver closed, telemetry finished
+        if not lockstep:  # before the device opens: mlockall can take a while, and an armed device
+            rt = apply_realtime(config.loop.realtime)  # watchdog must see its first kick soon after open
+        try:
+            reason = session.run(duration, on_open=on_open)  # ends at 0 V, driver closed, telemetry finished
+        except OSError as exc:  # the telemetry file could not be finished: say so, but report the run
+            if loop.ticks == 0:
+                raise  # nothing ran (the driver never opened): there is no run to report
+            telemetry_error = str(exc)
+            reason = loop.stop_reason or "stopped"
+            log.error("telemetry", error=telemetry_error)
     finally:
         notifier.stopping(f"stopping: {loop.stop_reason}")
         for sig, handler in previous_handlers.items():
@@ -148,12 +157,13 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
             rt.release()
         server.close()
     status = status_of(loop)
-    code = loop.supervisor.exit_code
+    code = loop.supervisor.exit_code or (EXIT_FAILURE if telemetry_error else EXIT_OK)
     log.info("stopped", reason=reason, exit_code=code, fault=loop.supervisor.fault_reason,
              ticks=loop.ticks, overruns=loop.overruns, falls=loop.supervisor.falls,
              telemetry_rows=loop.telemetry.rows if loop.telemetry else None,
              latency_us_p99=status["timing"]["latency_us_p99"])
     return StartResult(code, reason, status, loop.telemetry.rows if loop.telemetry else None,
+                       telemetry_error,
                        bool(loop.final_u_confirmed))
 
 
@@ -168,6 +178,8 @@ def summary_text(result: StartResult) -> str:
     ]
     if result.telemetry_rows is not None:
         lines.append(f"telemetry rows {result.telemetry_rows}")
+    if result.telemetry_error:
+        lines.append(f"telemetry: {result.telemetry_error}")
     if not result.final_u_confirmed:
         lines.append("WARNING: the device did not confirm 0 V at the end: the motor may still be energised. "
                      "Switch the amplifier off at the rig, then run `rip-daemon safe-off`.")
