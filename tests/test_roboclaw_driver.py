@@ -113,11 +113,7 @@ def make_rig():
 
 def run(session: Session, duration: float) -> str:
     """Open, run `duration` s of loop time, close; returns the loop's stop reason."""
-    session.driver.open()
-    try:
-        return session.loop.run(duration)
-    finally:
-        session.driver.close()
+    return session.run(duration)
 
 
 # ----- the shipped config ------------------------------------------------------------------
