@@ -60,24 +60,29 @@ def detection(config, at: float) -> dict:
 
 
 def longest_hold(config, seconds: float) -> dict:
-    """The longest stretch in which the pendulum count stood still while balancing."""
-    state = {"prev": None, "since": 0.0, "longest": 0.0}
+    """The longest stretches in which the pendulum count, and both counts, stood still while balancing."""
+    state = {"prev": None, "since": 0.0, "longest": 0.0, "both_since": 0.0, "both_longest": 0.0}
 
     class Hold:
         def poll(self, loop) -> None:
             if loop.supervisor.state != "balancing":
                 state["prev"] = None
                 return
-            if state["prev"] is None or loop.beta != state["prev"]:
+            prev = state["prev"]
+            if prev is None or loop.beta != prev[1]:
                 state["since"] = loop.t
+            if prev is None or loop.beta != prev[1] or loop.alpha != prev[0]:
+                state["both_since"] = loop.t
             state["longest"] = max(state["longest"], loop.t - state["since"])
-            state["prev"] = loop.beta
+            state["both_longest"] = max(state["both_longest"], loop.t - state["both_since"])
+            state["prev"] = (loop.alpha, loop.beta)
 
     lim = dataclasses.replace(config.limits, frozen_time=1e9)  # measure the holds, do not trip on them
     s = build_session(dataclasses.replace(config, limits=lim), VirtualClock(), engage_at_once=True,
                       services=[Hold()])
     s.run(seconds)
-    return {"longest_hold_s": round(state["longest"], 4), "fault": s.loop.supervisor.first_fault}
+    return {"longest_hold_s": round(state["longest"], 4), "longest_both_held_s": round(state["both_longest"], 4),
+            "fault": s.loop.supervisor.first_fault}
 
 
 def main() -> None:

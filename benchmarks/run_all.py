@@ -140,9 +140,9 @@ def render() -> str:
                          f"{f(d['true_beta_past_fall_limit_after_s'], 3)} |")
         lines += ["", f"Longest stretch with the pendulum count standing still during normal balancing, over "
                   f"{r['simulated_hours_per_case']} simulated hours per case, no sensor noise:", "",
-                  "| case | longest hold (s) |", "|---|---|"]
+                  "| case | pendulum count held (s) | both counts held (s) |", "|---|---|---|"]
         for name, m in r["margins"].items():
-            lines.append(f"| {name} | {f(m['longest_hold_s'], 3)} |")
+            lines.append(f"| {name} | {f(m['longest_hold_s'], 3)} | {f(m.get('longest_both_held_s'), 3)} |")
         lines += ["", f"Margin frozen_time / longest hold: {f(r['margin_ratio_frozen_time_over_longest_hold'], 2)}x; "
                   f"detected before the true pendulum passed the fall limit in every case: "
                   f"{r['all_detected_before_the_fall_limit']}.", ""]

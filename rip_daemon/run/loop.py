@@ -148,12 +148,17 @@ class ControlLoop:
         try:
             return self.driver.write(u)
         except HalError as exc:
+            confirmed = self.driver.safe_off()  # 0 V before the report: its log line could block
             self.supervisor.on_driver_error(t, exc)
-            return self._cut(t)  # the supervisor's answer to a driver fault is 0 V
+            return self._confirmed(t, confirmed)
 
     def _cut(self, t: float) -> float:
         """0 V by the driver's shortest path; NaN, and a latched fault, when it is not confirmed."""
-        if self.driver.safe_off():
+        return self._confirmed(t, self.driver.safe_off())
+
+    def _confirmed(self, t: float, confirmed: bool) -> float:
+        """The voltage to report after a 0 V attempt: 0, or NaN and output_unconfirmed."""
+        if confirmed:
             return 0.0
         self.supervisor.on_output_unconfirmed(t)
         return math.nan
