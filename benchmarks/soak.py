@@ -78,6 +78,9 @@ def main() -> None:
         "rss_growth_kib": (after_warmup[-1][1] - after_warmup[0][1]) if len(after_warmup) > 1 else None,
         "rss_samples": samples,
         "status_states_seen": sorted({s["state"] for s in statuses}),
+        # loop time of the first status sample in `fault`: after a latched fault nothing is balanced,
+        # so the rest of the run no longer tests the safety rules against false trips
+        "first_fault_sample_t": next((s["t"] for s in statuses if s["state"] == "fault"), None),
         "status_samples": len(statuses),
         "targets": {"rss_growth_under_kib": 2048, "faults_expected": None},
     }
