@@ -211,3 +211,25 @@ def test_an_output_that_cannot_be_zeroed_says_so_and_exits_3(tmp_path):
     assert proc.stdout.strip().splitlines()[-1].startswith(
         "WARNING: the device did not confirm 0 V at the end: the motor may still be energised")
     assert "output unconfirmed" in stopped_event(proc.stderr)["fault"]
+
+
+def test_a_telemetry_file_that_cannot_be_finished_still_reports_the_run(tmp_path):
+    """RLIMIT_FSIZE makes the telemetry writes fail for real (EFBIG; Python ignores SIGXFSZ):
+    the run is still summarised, says what failed, and exits 1 rather than dying."""
+    import resource
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+
+    cfg = write_config(tmp_path, realtime=False)
+
+    def small_files() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, 64 * 1024))
+
+    proc = subprocess.run([sys.executable, "-m", "rip_daemon", "start", "--config", str(cfg), "--duration", "8"],
+                          capture_output=True, text=True, timeout=60, cwd=REPO, preexec_fn=small_files)
+    assert proc.returncode == 1, proc.stderr
+    assert "rip-daemon stopped (duration reached)" in proc.stdout
+    assert "\ntelemetry: writing " in proc.stdout and "failed: [Errno 27]" in proc.stdout
+    assert "Traceback" not in proc.stderr

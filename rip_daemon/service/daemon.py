@@ -179,7 +179,7 @@ def summary_text(result: StartResult) -> str:
     if result.telemetry_rows is not None:
         lines.append(f"telemetry rows {result.telemetry_rows}")
     if result.telemetry_error:
-        lines.append(f"telemetry: {result.telemetry_error}")
+        lines.append(result.telemetry_error)  # "telemetry: writing PATH failed: ..."
     if not result.final_u_confirmed:
         lines.append("WARNING: the device did not confirm 0 V at the end: the motor may still be energised. "
                      "Switch the amplifier off at the rig, then run `rip-daemon safe-off`.")
