@@ -118,7 +118,8 @@ def test_an_unknown_applied_voltage_falls_back_to_the_commanded_one(paper_config
     a, b = ObserverLqrController(design, 10.0), ObserverLqrController(design, 10.0)
     for c in (a, b):
         c.reset(0.0, 0.05)
-    ua, ub = a.step(0.0, 0.05, 0.0), b.step(0.0, 0.05, 0.0)
+    a.step(0.0, 0.05, 0.0)
+    ub = b.step(0.0, 0.05, 0.0)
     a.applied(float("nan"))
     b.applied(ub)
     assert a.step(0.001, 0.05, 0.0) == b.step(0.001, 0.05, 0.0)

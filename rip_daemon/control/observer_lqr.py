@@ -75,7 +75,7 @@ class ObserverLqrController:
 
         When the driver could not say (NaN), the commanded voltage is the best guess there is.
         """
-        if u != u or u in (math.inf, -math.inf):
+        if not math.isfinite(u):
             u = self._u
         e1, e2, alpha, beta = self._eta1, self._eta2, self._alpha, self._beta
         self._eta1 = self._p11 * e1 + self._p12 * e2 + self._g11 * alpha + self._g12 * beta + self._h1 * u

@@ -47,7 +47,7 @@ def read_telemetry(path: str | Path) -> dict[str, list]:
                         cols[col].append(value)
                     else:
                         cols[col].append(_number(value, name, reader.line_num, col))
-        except UnicodeDecodeError as exc:
+        except UnicodeDecodeError:
             raise UsageError(f"{name} is not a rip-daemon telemetry CSV (not ASCII text)") from None
         except csv.Error as exc:
             raise UsageError(f"{name} is not a readable CSV ({first_line(exc, 80)})") from None
