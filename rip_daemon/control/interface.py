@@ -13,8 +13,9 @@ class Controller(Protocol):
     `step` returns the voltage it wants (already saturated at the configured limit); with
     `enabled` false it returns 0 V but keeps its estimators tracking the plant. After each step
     the velocity estimates and whether the output saturated are readable as attributes; then
-    `applied` tells it the voltage the motor really got (what the driver confirmed; NaN when
-    the driver could not say), which is what its estimators must integrate.
+    `applied` tells it the voltage the motor really got (what the driver confirmed; when the
+    driver could not say, the loop passes the last voltage it did confirm), which is what its
+    estimators must integrate.
     """
 
     alpha_dot_hat: float
