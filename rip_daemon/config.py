@@ -81,10 +81,14 @@ class LimitsConfig:
     fall_holdoff: float = field(default=2.0, metadata={"non_negative": True})
     frozen_voltage: float = field(default=2.0, metadata={"positive": True})  # arm must move under this
     # s without a count change. Balancing on the sim held one pendulum count for up to 0.345 s in
-    # a simulated hour (benchmarks/frozen_encoder.py); a frozen reading lets the pendulum pass
-    # 0.6 rad after 0.4-0.7 s. 0.5 s keeps a 1.45x margin over that hold, and still comes after
-    # the fall in 2 of 10 injected cases (during a step): see docs/design.md.
+    # a simulated hour (benchmarks/frozen_encoder.py); both readings frozen let the pendulum pass
+    # 0.6 rad after 0.33-0.69 s. 0.5 s keeps a 1.45x margin over that hold: see docs/design.md.
     frozen_time: float = field(default=0.5, metadata={"positive": True})
+    # rad: how far the arm's measured motion may say the pendulum moved while its count stood
+    # still (rip_daemon/safety/pendulum_check.py). Normal balancing stayed within 4.2 mrad (about
+    # 1.4 counts of 2048) over six simulated hours; a frozen pendulum encoder passes 6 mrad after
+    # 0.065-0.37 s.
+    frozen_residual: float = field(default=0.006, metadata={"positive": True})
     max_jump: float = field(default=0.5, metadata={"positive": True})  # rad in one tick
 
 

@@ -7,7 +7,8 @@ from typing import Literal, Optional
 
 from furuta.parameters import FurutaParameters
 
-FAULT_KINDS = ("read_error", "write_error", "nan", "encoder_jump", "frozen_encoder", "disconnect", "stuck_output")
+FAULT_KINDS = ("read_error", "write_error", "nan", "encoder_jump", "frozen_encoder", "frozen_pendulum_encoder",
+               "disconnect", "stuck_output")
 
 
 @dataclass(frozen=True)

@@ -64,11 +64,15 @@ class SimDriver(Driver):
                 else "sim driver: encoder read failed (injected read_error)")
         if fault == "nan":
             return (math.nan, math.nan)
-        if fault == "frozen_encoder":
+        if fault == "frozen_encoder":  # both readings stand still (a host-side or DAQ fault)
             if self._frozen_reading is None:
                 self._frozen_reading = self._measure()
             return self._frozen_reading
         alpha, beta = self._measure()
+        if fault == "frozen_pendulum_encoder":  # the pendulum's count stands still, the arm's counts on
+            if self._frozen_reading is None:
+                self._frozen_reading = (alpha, beta)
+            return (alpha, self._frozen_reading[1])
         if fault == "encoder_jump":
             alpha += ENCODER_JUMP_RAD
         return (alpha, beta)

@@ -26,6 +26,7 @@ from rip_daemon.errors import DesignError
 from rip_daemon.reports.summary import RunSummary
 from rip_daemon.run.clock import Clock
 from rip_daemon.run.loop import ControlLoop, Service
+from rip_daemon.safety.pendulum_check import FrozenPendulumCheck, PendulumEquation
 from rip_daemon.safety.supervisor import FaultSeen, StateChange, Supervisor
 from rip_daemon.schema import ConfigError
 from rip_daemon.service.telemetry import TelemetryWriter
@@ -108,6 +109,14 @@ class Session:
                 self.loop.telemetry.close()
 
 
+def _pendulum_check(design: Design, config: Config) -> Optional[FrozenPendulumCheck]:
+    """The model-based frozen-pendulum check for this design (None if the model has no arm input)."""
+    equation = PendulumEquation.from_model(design.A, design.B)
+    if equation is None:
+        return None
+    return FrozenPendulumCheck(equation, config.period_s, max_window_s=config.limits.frozen_time)
+
+
 def build_session(config: Config, clock: Clock, *, engage_at_once: bool = False,
                   telemetry_path: Optional[str] = None, summary_window_end: float = math.inf,
                   services: Sequence[Service] = (), on_state_change: StateChange | None = None,
@@ -127,7 +136,8 @@ def build_session(config: Config, clock: Clock, *, engage_at_once: bool = False,
     schedule = StepSchedule(config.reference.steps)
     supervisor = Supervisor(config.limits, config.period_s, engage_at_once=engage_at_once,
                             max_consecutive_overruns=config.loop.max_consecutive_overruns,
-                            on_change=on_state_change, on_fault=on_fault)
+                            on_change=on_state_change, on_fault=on_fault,
+                            pendulum_check=_pendulum_check(design, config))
     controller = (controller_factory or ObserverLqrController)(design, limit)
     telemetry = None
     if telemetry_path:

@@ -21,6 +21,7 @@ from hal.errors import HalError
 from rip_daemon.config import LimitsConfig
 from rip_daemon.errors import EXIT_OK
 from rip_daemon.safety.faults import Fault, FaultKind, State
+from rip_daemon.safety.pendulum_check import FrozenPendulumCheck
 
 _RATE_FILTER_S = 0.05  # time constant of the "held still" rate estimate
 
@@ -33,7 +34,8 @@ class Supervisor:
 
     def __init__(self, limits: LimitsConfig, period_s: float, *, engage_at_once: bool = False,
                  max_consecutive_overruns: int = 3, on_change: StateChange | None = None,
-                 on_fault: FaultSeen | None = None) -> None:
+                 on_fault: FaultSeen | None = None,
+                 pendulum_check: FrozenPendulumCheck | None = None) -> None:
         self.limits = limits
         self.period_s = period_s
         self.engage_hold = limits.engage_hold
@@ -58,6 +60,7 @@ class Supervisor:
         self._fault_until = 0.0
         self._beta_still_since = 0.0
         self._alpha_still_since = 0.0
+        self._pendulum_check = pendulum_check  # the model-based frozen-pendulum check, if any
 
     # ----- what status and the exit code read ------------------------------------------
     @property
@@ -94,7 +97,7 @@ class Supervisor:
                 return self.fault(t, FaultKind.IMPLAUSIBLE_READING,
                                   f"angle jumped by {max(abs(da), abs(db)):.3f} rad in one tick (limit {jump:g} rad)")
             self._update_still(da, db)
-            frozen = self._frozen(t, da, db, u_applied) if self.state is State.BALANCING else None
+            frozen = self._frozen(t, alpha, beta, da, db, u_applied) if self.state is State.BALANCING else None
             if frozen is not None:
                 return self.fault(t, FaultKind.FROZEN_ENCODER, frozen)
         if self.state is State.FAULT:
@@ -106,6 +109,8 @@ class Supervisor:
             if self._may_engage(t, alpha, beta):
                 self.engaged_at = t
                 self._beta_still_since = self._alpha_still_since = t
+                if self._pendulum_check is not None:
+                    self._pendulum_check.restart(alpha, beta)
                 self._change(State.BALANCING, f"pendulum upright (beta={beta:.3f} rad)")
             return self.state
         if abs(beta) > self.limits.pendulum_angle:
@@ -202,13 +207,24 @@ class Supervisor:
         self._rate_a += w * (da / self.period_s - self._rate_a)
         self._rate_b += w * (db / self.period_s - self._rate_b)
 
-    def _frozen(self, t: float, da: float, db: float, u_applied: float) -> Optional[str]:
+    def _frozen(self, t: float, alpha: float, beta: float, da: float, db: float, u_applied: float) -> Optional[str]:
         """What is frozen when an encoder has stopped counting, else None.
 
         An upright pendulum is unstable, so its count cannot stay the same for long while it
-        is balanced; the arm count cannot stay the same while a large voltage drives the motor.
+        is balanced, nor while the arm's motion drags it away (`pendulum_check`); the arm count
+        cannot stay the same while a large voltage drives the motor.
         """
         lim = self.limits
+        check = self._pendulum_check
+        if check is not None:
+            if db != 0.0:
+                check.restart(alpha, beta)
+            else:
+                moved = check.add(alpha)
+                if moved > lim.frozen_residual:
+                    return (f"the pendulum count has not changed for {check.held_for:.3f} s while the "
+                            f"arm's motion says the pendulum moved {moved:.4f} rad "
+                            f"(limits.frozen_residual {lim.frozen_residual:g})")
         # The window runs while a voltage is applied: only a simulation started exactly at the
         # equilibrium with exactly 0 V stays that still, and then nothing is being driven blind.
         if db != 0.0 or u_applied == 0.0:
