@@ -37,12 +37,13 @@ LONG = {
 
 def run(name: str, args: list[str]) -> None:
     started = time.time()
+    git = _git()  # the tree the run starts from (docs may be edited while a long one runs)
     proc = subprocess.run([sys.executable, *args], capture_output=True, text=True, cwd=REPO)
     if proc.returncode != 0:
         raise SystemExit(f"{name} failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
     data = json.loads(proc.stdout)
     record = {"command": "python " + " ".join(args), "finished": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
-              "wall_s": round(time.time() - started, 1), "git": _git(), "result": data}
+              "wall_s": round(time.time() - started, 1), "git": git, "result": data}
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / f"{name}.json").write_text(json.dumps(record, indent=2) + "\n")
     print(f"{name}: done in {record['wall_s']} s", file=sys.stderr)
