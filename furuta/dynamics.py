@@ -31,6 +31,11 @@ class FurutaDynamics:
         self._br = p.arm_friction
         self._bp = p.pendulum_damping
 
+    def mass_matrix(self, beta: float) -> tuple[float, float, float]:
+        """(J11, J12, J22) of the joints' mass matrix at pendulum angle beta (kg m^2)."""
+        sb = math.sin(beta)
+        return (self._j_arm + self._j_swing * sb * sb, self._coupling * math.cos(beta), self._j_swing)
+
     def derivative(self, x: tuple[float, float, float, float], volts: float,
                    pendulum_held: bool = False) -> tuple[float, float, float, float]:
         """State derivative at x under `volts`. A held pendulum (a hand on it) has beta'' = 0."""

@@ -33,6 +33,26 @@ class FaultConfig:
 
 
 @dataclass(frozen=True)
+class FrictionConfig:
+    """Dry friction of the simulated rig's joints, N m (furuta/friction.py: how it sticks)."""
+
+    arm_coulomb: float = field(default=0.0, metadata={"non_negative": True})
+    pendulum_coulomb: float = field(default=0.0, metadata={"non_negative": True})
+    # break-away torque of the arm at rest; default arm_coulomb; must not be below it
+    arm_stiction: Optional[float] = field(default=None, metadata={"non_negative": True})
+
+
+@dataclass(frozen=True)
+class AmplifierConfig:
+    """The simulated amplifier between the driver's output and the motor:
+    motor volts = gain * (u shrunk by `deadband` towards 0, 0 inside it) + offset."""
+
+    deadband: float = field(default=0.0, metadata={"non_negative": True})
+    gain: float = field(default=1.0, metadata={"positive": True})
+    offset: float = 0.0
+
+
+@dataclass(frozen=True)
 class SimConfig:
     """The simulated plant: integration, sensors, the hand that holds the pendulum, faults."""
 
@@ -52,4 +72,7 @@ class SimConfig:
     # non-zero voltage, whichever comes first (a person lets go when balancing starts).
     held_until: float = field(default=0.0, metadata={"non_negative": True})
     disturbance: Optional[DisturbanceConfig] = None
+    friction: Optional[FrictionConfig] = None
+    amplifier: Optional[AmplifierConfig] = None
+    delay_ticks: int = field(default=0, metadata={"non_negative": True, "max": 1000})  # readings this many periods old
     faults: tuple[FaultConfig, ...] = ()

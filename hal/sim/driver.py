@@ -15,6 +15,7 @@ from hal.base import Driver, DriverContext, wrap_angle
 from hal.errors import DriverConfigError, DriverIOError
 from hal.sim.config import SimConfig
 from hal.sim.disturbance import Disturbance
+from hal.sim.rig import Amplifier, DelayLine, FrictionStage
 
 ENCODER_JUMP_RAD = 1.0  # what an `encoder_jump` fault adds to the arm reading
 
@@ -38,6 +39,9 @@ class SimDriver(Driver):
         self._quantum = 2.0 * math.pi / config.encoder_counts_per_rev
         self._rng = random.Random(config.seed)
         self._disturbance = Disturbance(config.disturbance, config.seed)
+        self._amplifier = Amplifier(config.amplifier)
+        self._delay = DelayLine(config.delay_ticks)
+        self._friction = FrictionStage(config.friction, FurutaDynamics(plant))
         self._faults = sorted(config.faults, key=lambda f: f.at)
         self._state = tuple(float(v) for v in config.initial_state)
         self._plant_t = 0.0
@@ -64,11 +68,12 @@ class SimDriver(Driver):
                 else "sim driver: encoder read failed (injected read_error)")
         if fault == "nan":
             return (math.nan, math.nan)
+        reading = self._delay(self._measure())
         if fault == "frozen_encoder":  # both readings stand still (a host-side or DAQ fault)
             if self._frozen_reading is None:
-                self._frozen_reading = self._measure()
+                self._frozen_reading = reading
             return self._frozen_reading
-        alpha, beta = self._measure()
+        alpha, beta = reading
         if fault == "frozen_pendulum_encoder":  # the pendulum's count stands still, the arm's counts on
             if self._frozen_reading is None:
                 self._frozen_reading = (alpha, beta)
@@ -105,8 +110,13 @@ class SimDriver(Driver):
 
     @property
     def applied_voltage(self) -> float:
-        """The voltage the simulated motor sees now, before the disturbance."""
+        """The driver's output voltage now (what the host wrote and the amplifier receives)."""
         return self._volts
+
+    @property
+    def motor_voltage(self) -> float:
+        """What the simulated amplifier puts on the motor now, before the disturbance."""
+        return self._amplifier(self._volts)
 
     # ----- the plant -------------------------------------------------------------------
     def _advance_to(self, t: float) -> None:
@@ -122,12 +132,17 @@ class SimDriver(Driver):
         x = self._state
         n = self._substep
         held_until = self._released_at
+        motor = self._amplifier(self._volts)
+        friction = self._friction if self._friction.active else None
         while n < target:
             pt = n * h
             held = pt < held_until
-            x = rk4_step(f, x, self._volts + d(pt), self._volts + d(pt + 0.5 * h), self._volts + d(pt + h), h, held)
+            x_start = x
+            x = rk4_step(f, x, motor + d(pt), motor + d(pt + 0.5 * h), motor + d(pt + h), h, held)
             if held:
                 x = (x[0], x[1], x[2], 0.0)
+            if friction is not None:
+                x = friction.after_substep(x_start, x, h, held)
             n += 1
         self._state = x
         self._substep = n

@@ -1,0 +1,168 @@
+"""The realistic sim's rig effects: dry friction that sticks and breaks away, the amplifier, the
+measurement delay. Checked on the simulated plant's own state (the device side), with physics
+written out here rather than read back from the code under test."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from furuta import FurutaParameters
+from hal import DriverContext
+from hal.errors import DriverConfigError
+from hal.sim.config import AmplifierConfig, FrictionConfig, SimConfig
+from hal.sim.driver import SimDriver
+from rip_daemon.run.clock import VirtualClock
+from tests.test_sim_plant import energy
+
+P = FurutaParameters()
+STALL_NM_PER_V = P.torque_constant / P.armature_resistance  # motor torque per volt at rest
+HANGING = (0.0, math.pi, 0.0, 0.0)
+
+
+def driver(clock: VirtualClock, plant: FurutaParameters = P, **kw) -> SimDriver:
+    d = SimDriver(SimConfig(plant=plant, **kw), DriverContext(clock=clock.now, voltage_limit=10.0, period_s=0.005))
+    d.open()
+    return d
+
+
+def hold(d: SimDriver, clock: VirtualClock, volts: float, seconds: float) -> list[tuple]:
+    """Write `volts` and step the plant tick by tick; the true states, one per tick."""
+    states = []
+    for _ in range(int(round(seconds / 0.005))):
+        d.write(volts)
+        clock.sleep_until(clock.now() + 0.005)
+        d.read()
+        states.append(d.ground_truth())
+    return states
+
+
+def test_a_stuck_arm_stays_stuck_below_break_away_and_slides_above_it():
+    friction = FrictionConfig(arm_coulomb=0.003, arm_stiction=0.004)
+    below = 0.0035 / STALL_NM_PER_V   # above the sliding friction, below the break-away torque
+    above = 0.0045 / STALL_NM_PER_V
+    clock = VirtualClock()
+    d = driver(clock, initial_state=HANGING, friction=friction)
+    states = hold(d, clock, below, 2.0)
+    assert all(s[0] == 0.0 and s[2] == 0.0 for s in states)  # not a hair of creep
+    states = hold(d, clock, above, 0.5)
+    assert states[-1][0] > 0.01 and states[-1][2] > 0.0       # broke away
+    states = hold(d, clock, below, 1.0)                       # once sliding, the lower Coulomb level acts
+    assert states[-1][2] > 0.05
+
+
+def test_a_sliding_arm_stops_and_stays_stopped_without_chattering():
+    clock = VirtualClock()
+    d = driver(clock, initial_state=(0.0, math.pi, 3.0, 0.0), friction=FrictionConfig(arm_coulomb=0.003))
+    states = hold(d, clock, 0.0, 3.0)
+    rates = [s[2] for s in states]
+    first_stop = next(i for i, r in enumerate(rates) if r == 0.0)
+    assert all(r > 0.0 for r in rates[:first_stop])           # slowed down without reversing
+    assert all(r == 0.0 for r in rates[first_stop:])          # then stuck for good, no sign flips
+    assert len({s[0] for s in states[first_stop:]}) == 1      # and its position does not creep
+
+
+def test_dry_friction_never_creates_energy():
+    """A free swing with Coulomb friction on both joints, no motor, no viscous friction: the
+    mechanical energy may only fall (to within the integrator's error), and it falls."""
+    plant = FurutaParameters(arm_friction=0.0, pendulum_damping=0.0, torque_constant=1e-12)
+    clock = VirtualClock()
+    d = driver(clock, plant=plant, initial_state=(0.0, 2.0, 4.0, -3.0), substeps=8,
+               friction=FrictionConfig(arm_coulomb=0.002, pendulum_coulomb=0.0005))
+    energies = [energy(plant, d.ground_truth())] + [energy(plant, s) for s in hold(d, clock, 0.0, 4.0)]
+    assert all(later <= earlier + 1e-9 for earlier, later in zip(energies, energies[1:]))
+    assert energies[-1] < energies[0] - 0.1 * (energies[0] - energy(plant, (0.0, math.pi, 0.0, 0.0)))
+
+
+def test_pendulum_coulomb_friction_stops_a_hanging_swing_at_a_finite_time():
+    """Viscous damping only ever slows a swing; dry friction ends it, away from exactly hanging."""
+    plant = FurutaParameters(pendulum_damping=0.0)
+    clock = VirtualClock()
+    d = driver(clock, plant=plant, initial_state=(0.0, math.pi - 0.3, 0.0, 0.0),
+               friction=FrictionConfig(pendulum_coulomb=0.0005))
+    states = hold(d, clock, 0.0, 10.0)
+    assert states[-1][3] == 0.0 and states[-2][3] == 0.0
+    # stuck where gravity's torque M2 g L2/2 sin(beta) no longer exceeds the friction
+    assert P.pendulum_mass * P.gravity * P.pendulum_length / 2 * abs(math.sin(states[-1][1])) <= 0.0005 + 1e-9
+
+
+def test_stiction_below_coulomb_is_refused_naming_the_key():
+    with pytest.raises(DriverConfigError, match=r"driver\.sim\.friction\.arm_stiction"):
+        driver(VirtualClock(), friction=FrictionConfig(arm_coulomb=0.003, arm_stiction=0.002))
+
+
+@pytest.mark.parametrize("u, motor", [(0.5, 0.1), (-0.5, 0.1), (2.0, 2.0 * (2.0 - 0.65) + 0.1),
+                                      (-2.0, 2.0 * (-2.0 + 0.65) + 0.1), (0.0, 0.1)])
+def test_the_amplifier_deadband_gain_and_offset(u, motor):
+    clock = VirtualClock()
+    d = driver(clock, amplifier=AmplifierConfig(deadband=0.65, gain=2.0, offset=0.1))
+    assert d.write(u) == u                       # the driver's output is what the host wrote
+    assert d.motor_voltage == pytest.approx(motor)
+
+
+def test_inside_the_deadband_the_motor_gets_nothing():
+    clock = VirtualClock()
+    # exactly upright and at rest, an equilibrium: only the motor could move anything
+    d = driver(clock, initial_state=(0.0, 0.0, 0.0, 0.0), amplifier=AmplifierConfig(deadband=0.65))
+    states = hold(d, clock, 0.6, 1.0)
+    assert all(s[0] == 0.0 and s[2] == 0.0 for s in states)
+    states = hold(d, clock, 0.7, 0.2)  # just outside: it does
+    assert states[-1][2] > 0.0
+
+
+def test_readings_arrive_delay_ticks_late():
+    clock = VirtualClock()
+    plain, late = driver(clock, initial_state=(0.0, 0.0, 2.0, 0.0)), \
+        driver(clock, initial_state=(0.0, 0.0, 2.0, 0.0), delay_ticks=3)
+    now, delayed = [], []
+    for _ in range(10):
+        clock.sleep_until(clock.now() + 0.005)
+        now.append(plain.read()[0])
+        delayed.append(late.read()[0])
+    assert delayed[3:] == now[:-3] and delayed[:3] == [now[0]] * 3
+
+
+# ----- the config keys ------------------------------------------------------------------------------
+def rig_doc(**sim) -> dict:
+    from tests.test_config_errors import base
+
+    doc = base()
+    doc["driver"]["sim"].update(sim)
+    return doc
+
+
+def test_the_rig_keys_load_from_yaml():
+    from rip_daemon.config import config_from_data
+
+    cfg = config_from_data(rig_doc(friction={"arm_coulomb": 0.003, "arm_stiction": 0.004},
+                                   amplifier={"deadband": 0.65, "offset": -0.02}, delay_ticks=2))
+    sim = cfg.driver.settings
+    assert sim.friction == FrictionConfig(arm_coulomb=0.003, pendulum_coulomb=0.0, arm_stiction=0.004)
+    assert sim.amplifier == AmplifierConfig(deadband=0.65, gain=1.0, offset=-0.02) and sim.delay_ticks == 2
+
+
+@pytest.mark.parametrize("sim, path, fragment", [
+    ({"friction": {"arm_colomb": 0.003}}, "driver.sim.friction.arm_colomb", "unknown key"),
+    ({"friction": {"arm_coulomb": -0.001}}, "driver.sim.friction.arm_coulomb", "negative"),
+    ({"amplifier": {"gain": 0}}, "driver.sim.amplifier.gain", "positive"),
+    ({"amplifier": {"deadband": "0.6 V"}}, "driver.sim.amplifier.deadband", "number"),
+    ({"delay_ticks": 1.5}, "driver.sim.delay_ticks", "whole number"),
+    ({"delay_ticks": -1}, "driver.sim.delay_ticks", "negative"),
+])
+def test_bad_rig_keys_are_refused_naming_the_key(sim, path, fragment):
+    from tests.test_config_errors import config_error
+
+    config_error(rig_doc(**sim), path, fragment)
+
+
+def test_simulate_refuses_stiction_below_coulomb_before_running(tmp_path):
+    import yaml
+    from tests.test_cli_bad_input import run_cli
+
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump(rig_doc(friction={"arm_coulomb": 0.003, "arm_stiction": 0.001})))
+    proc = run_cli("simulate", "--config", str(path), "--duration", "1", cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.startswith("config error: driver.sim.friction.arm_stiction: must be at least arm_coulomb")
+    assert len(proc.stderr.splitlines()) == 1
