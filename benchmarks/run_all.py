@@ -28,6 +28,7 @@ SHORT = {
     "socket_flood": ["benchmarks/socket_flood.py", "--rounds", "2", "--seconds", "15"],
     "driver_io": ["benchmarks/driver_io.py"],
     "frozen_encoder": ["benchmarks/frozen_encoder.py", "--hours", "1"],
+    "friction_compensation": ["benchmarks/friction_compensation.py"],
 }
 LONG = {
     "run_10min": ["benchmarks/soak.py", "--seconds", "600"],
@@ -167,6 +168,22 @@ def render() -> str:
         lines += ["", f"False trips: {r['false_trips']}. Margins: frozen_time / longest hold "
                   f"{f(r['margin_ratio_frozen_time_over_longest_hold'], 2)}x, frozen_residual / largest residual "
                   f"{f(r['margin_ratio_frozen_residual_over_largest'], 2)}x.", ""]
+    rec = load("friction_compensation")
+    if rec:
+        r = rec["result"]
+        lines += ["## Holding a setpoint on a frictional arm (issue 10)", "",
+                  f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+                  f"A 1 rad step at t = 0; the rig has {r['rig']['arm_coulomb_nm']} N m arm Coulomb friction and a "
+                  f"{r['rig']['deadband_v']} V deadband (except the ideal-plant row). Over {r['window_after_step_s'][0]}-"
+                  f"{r['window_after_step_s'][1]} s after the step (lockstep sim):", "",
+                  "| case | max true error (rad) | true peak to peak (rad) | max read error (rad) | "
+                  "max \\|beta\\| (rad) | K_i | fault | goal met |", "|---|---|---|---|---|---|---|---|"]
+        for name, c in r["cases"].items():
+            lines.append(f"| {name} | {c['max_true_error_rad']} | {c['true_peak_to_peak_rad']} | "
+                         f"{c['max_read_error_rad']} | {c['max_abs_beta_rad']} | {c['K_i']} | "
+                         f"{cell(c['fault'] or 'none')} | {'yes' if c['meets_goal'] else 'no'} |")
+        lines += ["", "Goal: max true error <= 0.01 rad, peak to peak < 0.02 rad, max |beta| no worse than the "
+                  "ideal plant's.", ""]
     for name, title in (("run_10min", "Ten minutes at 200 Hz (issues 3, 9)"),
                         ("soak_1h", "One-hour soak with a random disturbance and encoder noise (issues 5, 9)")):
         rec = load(name)

@@ -60,12 +60,32 @@ class ObserverConfig:
 
 
 @dataclass(frozen=True)
+class IntegralConfig:
+    """The integral of (alpha - r) as a fifth LQR state (rip_daemon/control/design.py)."""
+
+    weight: float = field(metadata={"positive": True})  # its Q entry, 1/(rad s)^2
+
+
+@dataclass(frozen=True)
+class CompensationConfig:
+    """Feedforward against the amplifier deadband and the arm's Coulomb friction (volts;
+    rip_daemon/control/compensation.py)."""
+
+    deadband: float = field(default=0.0, metadata={"non_negative": True})
+    coulomb: float = field(default=0.0, metadata={"non_negative": True})
+    band: float = field(default=0.02, metadata={"positive": True})  # rad/s: slower than this is at rest
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
-    """Either LQR weights or K verbatim; either observer poles or L verbatim."""
+    """Either LQR weights or K verbatim; either observer poles or L verbatim; optional integral
+    action and friction/deadband compensation."""
 
     lqr: Optional[LqrConfig] = None
     K: Optional[tuple[float, float, float, float]] = None
     observer: ObserverConfig = ObserverConfig()
+    integral: Optional[IntegralConfig] = None
+    compensation: Optional[CompensationConfig] = None
 
 
 @dataclass(frozen=True)
@@ -254,6 +274,9 @@ def _controller(data: Any) -> ControllerConfig:
     cfg = from_mapping(ControllerConfig, data, "controller")
     if (cfg.lqr is None) == (cfg.K is None):
         raise ConfigError("controller", "give exactly one of controller.lqr {Q, R} and controller.K")
+    if cfg.integral is not None and cfg.lqr is None:
+        raise ConfigError("controller.integral", "needs controller.lqr {Q, R}: its gains come from the "
+                                                 "Riccati equation of the plant augmented with the integral")
     if cfg.lqr is not None:
         _q_matrix(cfg.lqr.Q)
     if (cfg.observer.poles is None) == (cfg.observer.L is None):

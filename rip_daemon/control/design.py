@@ -53,6 +53,7 @@ class Design:
     discrete_closed_loop_poles: np.ndarray  # plant + observer + feedback, z-plane
     K_source: str                      # "lqr" or "given"
     L_source: str                      # "poles" or "given"
+    K_i: float = 0.0                   # u -= K_i * integral of (alpha - r); 0 without integral action
 
 
 def lqr_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float) -> np.ndarray:
@@ -62,6 +63,19 @@ def lqr_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float) -> np.ndarra
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise DesignError("controller.lqr", f"the Riccati equation has no stabilising solution ({exc})") from None
     return (b.T @ p) / r
+
+
+def integral_lqr_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float, weight: float) -> tuple[np.ndarray, float]:
+    """(K, K_i) of the LQR on the plant augmented with z = integral of (alpha - r), z' = alpha - r."""
+    a_aug = np.zeros((5, 5))
+    a_aug[:4, :4] = a
+    a_aug[4, 0] = 1.0
+    b_aug = np.vstack([b, [[0.0]]])
+    q_aug = np.zeros((5, 5))
+    q_aug[:4, :4] = q
+    q_aug[4, 4] = weight
+    k_aug = lqr_gain(a_aug, b_aug, q_aug, r)
+    return k_aug[:, :4], float(k_aug[0, 4])
 
 
 def observer_gain(a_bb: np.ndarray, a_ab: np.ndarray, poles: tuple[float, float]) -> np.ndarray:
@@ -106,8 +120,9 @@ def zoh(a: np.ndarray, b: np.ndarray, period: float) -> tuple[np.ndarray, np.nda
 def build_design(a: np.ndarray, b: np.ndarray, *, period_s: float,
                  q: np.ndarray | None = None, r: float | None = None, k: np.ndarray | None = None,
                  poles: tuple[float, float] | None = None, l_given: np.ndarray | None = None,
-                 discretisation: str = "exact") -> Design:
-    """Design K and L, discretise at `period_s`, and refuse a loop that would not be stable."""
+                 discretisation: str = "exact", integral_weight: float | None = None) -> Design:
+    """Design K (and K_i with integral action) and L, discretise at `period_s`, and refuse a loop
+    that would not be stable."""
     c = C_MATRIX
     ctrb = np.hstack([np.linalg.matrix_power(a, i) @ b for i in range(4)])
     obsv = np.vstack([c @ np.linalg.matrix_power(a, i) for i in range(4)])
@@ -116,10 +131,14 @@ def build_design(a: np.ndarray, b: np.ndarray, *, period_s: float,
     if k is None:
         if not controllable:
             raise DesignError("plant", "the linearised plant is not controllable (rank of [B AB A^2B A^3B] < 4)")
-        k = lqr_gain(a, b, q, float(r))
+        if integral_weight is None:
+            k, k_i = lqr_gain(a, b, q, float(r)), 0.0
+        else:
+            k, k_i = integral_lqr_gain(a, b, q, float(r), float(integral_weight))
         k_source = "lqr"
     else:
         k = np.asarray(k, dtype=float).reshape(1, 4)
+        k_i = 0.0
         k_source = "given"
 
     a_aa, a_ab, a_ba, a_bb = a[:2, :2], a[:2, 2:], a[2:, :2], a[2:, 2:]
@@ -145,27 +164,35 @@ def build_design(a: np.ndarray, b: np.ndarray, *, period_s: float,
         l_d, gamma_y, gamma_u = l, gam[:, :2], gam[:, 2:]
     else:
         raise DesignError("controller.observer.discretisation", f"unknown method {discretisation!r}")
-    z_poles = discrete_closed_loop_poles(ad, bd, k, l_d, phi, gamma_y, gamma_u)
+    z_poles = discrete_closed_loop_poles(ad, bd, k, l_d, phi, gamma_y, gamma_u, k_i, period_s)
     unstable = z_poles[np.abs(z_poles) >= 1.0]
     if unstable.size:
-        raise DesignError("controller", "the sampled closed loop (plant + observer + feedback) is unstable: "
+        what = "plant + observer + integral + feedback" if k_i else "plant + observer + feedback"
+        raise DesignError("controller", f"the sampled closed loop ({what}) is unstable: "
                                         f"poles {_fmt(unstable)} have |z| >= 1")
     return Design(A=a, B=b, C=c, K=k, L=l, L_d=l_d, discretisation=discretisation, observer_poles=observer_poles,
                   closed_loop_poles=np.linalg.eigvals(a - b @ k), controllable=controllable,
                   observable=observable, period_s=period_s, A_hat=a_hat, B_hat=b_hat, F_hat=f_hat,
                   Phi=phi, Gamma_y=gamma_y, Gamma_u=gamma_u, Ad=ad, Bd=bd,
-                  discrete_closed_loop_poles=z_poles, K_source=k_source, L_source=l_source)
+                  discrete_closed_loop_poles=z_poles, K_source=k_source, L_source=l_source, K_i=k_i)
 
 
-def discrete_closed_loop_poles(ad, bd, k, l, phi, gamma_y, gamma_u) -> np.ndarray:
-    """Poles of [x; eta] under u = -K [y; eta + L y], y = C x, without saturation."""
+def discrete_closed_loop_poles(ad, bd, k, l, phi, gamma_y, gamma_u, k_i: float = 0.0,
+                               period_s: float = 0.0) -> np.ndarray:
+    """Poles of [x; eta] under u = -K [y; eta + L y], y = C x, without saturation; with integral
+    action also of z, z+ = z + T alpha, u -= K_i z (as the controller integrates it)."""
     c = C_MATRIX
     k_a, k_b = k[:, :2], k[:, 2:]
-    u_x = -(k_a + k_b @ l) @ c          # u = u_x x + u_eta eta
+    u_x = -(k_a + k_b @ l) @ c          # u = u_x x + u_eta eta (- K_i z)
     u_eta = -k_b
     top = np.hstack([ad + bd @ u_x, bd @ u_eta])
     bottom = np.hstack([gamma_y @ c + gamma_u @ u_x, phi + gamma_u @ u_eta])
-    return np.linalg.eigvals(np.vstack([top, bottom]))
+    loop = np.vstack([top, bottom])
+    if k_i:
+        u_z = np.array([[-k_i]])
+        integrator = np.hstack([period_s * c[:1], np.zeros((1, 2)), [[1.0]]])
+        loop = np.vstack([np.hstack([loop, np.vstack([bd @ u_z, gamma_u @ u_z])]), integrator])
+    return np.linalg.eigvals(loop)
 
 
 def _fmt(values: np.ndarray) -> str:

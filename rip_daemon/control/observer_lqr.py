@@ -6,6 +6,12 @@
 u_applied is the voltage the driver says the motor really got, so clipping inside a driver (an
 AO range, a supply below the limit) does not corrupt the velocity estimates.
 
+Optional (`controller.integral`, `controller.compensation`): u also subtracts K_i z, z the
+integral of (alpha - r), which holds while the output saturates and restarts at 0 each time
+balancing engages (so engaging is bumpless); and a feedforward against the deadband and the
+arm's Coulomb friction is added before saturation, and taken off again before the observer
+integrates the applied voltage.
+
 No I/O, no clock, no allocation per tick beyond Python's float objects: the coefficients are
 unpacked into attributes once, which in CPython is several times cheaper than small numpy
 matrix products (benchmarks/controller_step.py measures both).
@@ -16,6 +22,8 @@ from __future__ import annotations
 import math
 
 from hal.base import clamp_voltage
+from rip_daemon.config import CompensationConfig
+from rip_daemon.control.compensation import Compensation
 from rip_daemon.control.design import Design
 
 
@@ -25,7 +33,8 @@ class ObserverLqrController:
     Implements `rip_daemon.control.interface.Controller`.
     """
 
-    def __init__(self, design: Design, voltage_limit: float) -> None:
+    def __init__(self, design: Design, voltage_limit: float,
+                 compensation: CompensationConfig | None = None) -> None:
         k = design.K.ravel()
         self._k1, self._k2, self._k3, self._k4 = (float(v) for v in k)
         (self._l11, self._l12), (self._l21, self._l22) = design.L_d.tolist()
@@ -33,6 +42,12 @@ class ObserverLqrController:
         (self._g11, self._g12), (self._g21, self._g22) = design.Gamma_y.tolist()
         self._h1, self._h2 = (float(v) for v in design.Gamma_u.ravel())
         self._limit = float(voltage_limit)
+        self._ki = float(design.K_i)
+        self._dt = float(design.period_s)
+        self._z = 0.0       # integral of (alpha - r) while balancing
+        self._was_enabled = False
+        self._compensate = Compensation(compensation) if compensation is not None else None
+        self._feedforward = 0.0  # this tick's compensation, taken off before the observer
         self._eta1 = 0.0
         self._eta2 = 0.0
         self._alpha = 0.0   # this tick's reading, kept for `applied`
@@ -41,6 +56,11 @@ class ObserverLqrController:
         self.alpha_dot_hat = 0.0
         self.beta_dot_hat = 0.0
         self.saturated = False
+
+    @property
+    def integral(self) -> float:
+        """z, the integral of (alpha - r) over the ticks it has counted (rad s)."""
+        return self._z
 
     def reset(self, alpha: float, beta: float) -> None:
         """Start the observer with zero velocity estimates at the measurement y."""
@@ -59,12 +79,21 @@ class ObserverLqrController:
         ad_hat = self._eta1 + self._l11 * alpha + self._l12 * beta
         bd_hat = self._eta2 + self._l21 * alpha + self._l22 * beta
         if enabled:
-            u_raw = -(self._k1 * (alpha - r) + self._k2 * beta + self._k3 * ad_hat + self._k4 * bd_hat)
+            if not self._was_enabled:
+                self._z = 0.0
+            u_law = -(self._k1 * (alpha - r) + self._k2 * beta + self._k3 * ad_hat + self._k4 * bd_hat) \
+                - self._ki * self._z
+            u_raw = self._compensate(u_law, ad_hat) if self._compensate is not None else u_law
             u = clamp_voltage(u_raw, self._limit)
             self.saturated = u != u_raw
+            self._feedforward = u_raw - u_law
+            if not self.saturated:  # anti-windup: the integral holds while the output saturates
+                self._z += (alpha - r) * self._dt
         else:
             u = 0.0
             self.saturated = False
+            self._feedforward = 0.0
+        self._was_enabled = enabled
         self._alpha, self._beta, self._u = alpha, beta, u
         self.alpha_dot_hat = ad_hat
         self.beta_dot_hat = bd_hat
@@ -77,6 +106,7 @@ class ObserverLqrController:
         """
         if not math.isfinite(u):
             u = self._u
+        u -= self._feedforward
         e1, e2, alpha, beta = self._eta1, self._eta2, self._alpha, self._beta
         self._eta1 = self._p11 * e1 + self._p12 * e2 + self._g11 * alpha + self._g12 * beta + self._h1 * u
         self._eta2 = self._p21 * e1 + self._p22 * e2 + self._g21 * alpha + self._g22 * beta + self._h2 * u

@@ -48,7 +48,8 @@ def design_from_config(config: Config) -> Design:
             q=config.q_matrix() if ctl.lqr is not None else None,
             r=ctl.lqr.R if ctl.lqr is not None else None,
             k=ctl.K, poles=ctl.observer.poles, l_given=ctl.observer.L,
-            discretisation=ctl.observer.discretisation)
+            discretisation=ctl.observer.discretisation,
+            integral_weight=ctl.integral.weight if ctl.integral is not None else None)
     except DesignError:
         raise
     except (np.linalg.LinAlgError, ValueError, ZeroDivisionError, OverflowError) as exc:
@@ -138,7 +139,10 @@ def build_session(config: Config, clock: Clock, *, engage_at_once: bool = False,
                             max_consecutive_overruns=config.loop.max_consecutive_overruns,
                             on_change=on_state_change, on_fault=on_fault,
                             pendulum_check=_pendulum_check(design, config))
-    controller = (controller_factory or ObserverLqrController)(design, limit)
+    if controller_factory is None:
+        controller = ObserverLqrController(design, limit, compensation=config.controller.compensation)
+    else:
+        controller = controller_factory(design, limit)
     telemetry = None
     if telemetry_path:
         try:

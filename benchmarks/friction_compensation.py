@@ -1,0 +1,117 @@
+"""Benchmark: holding a setpoint on a frictional arm behind a deadband (issue 10 section 2).
+
+The paper's LQR after a 1 rad step, on the ideal plant and on a rig with 0.003 N m arm Coulomb
+friction and a 0.65 V amplifier deadband (`driver.sim.friction`, `amplifier`), with and without
+integral action and compensation. For each: the largest true arm error and the arm's peak to
+peak over the second from 6.5 s to 7.5 s after the step (the limit cycle), the same from the
+readings, and the pendulum's largest |beta|. Lockstep sim, 2048-count encoders. Prints JSON.
+
+    python benchmarks/friction_compensation.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from hal.sim.config import AmplifierConfig, FrictionConfig  # noqa: E402
+from rip_daemon.config import CompensationConfig, IntegralConfig, load_config  # noqa: E402
+from rip_daemon.control.compensation import Compensation  # noqa: E402
+from rip_daemon.control.observer_lqr import ObserverLqrController  # noqa: E402
+from rip_daemon.run.clock import VirtualClock  # noqa: E402
+from rip_daemon.run.session import build_session, with_sim_driver  # noqa: E402
+
+PAPER_SIM = REPO / "config" / "paper-sim.yaml"
+WINDOW = (6.5, 7.5)
+FRICTION = FrictionConfig(arm_coulomb=0.003)
+DEADBAND = AmplifierConfig(deadband=0.65)
+COULOMB_V = 0.003 * 8.4 / 0.042  # the friction torque in stall volts, Rm / Kt of Table 1: 0.6 V
+
+
+class VelocitySignOnly(Compensation):
+    """What was tried first: Coulomb feedforward from the rate estimate's sign only."""
+
+    def __call__(self, u_law: float, alpha_dot_hat: float) -> float:
+        u = u_law + (math.copysign(self._coulomb, alpha_dot_hat) if abs(alpha_dot_hat) >= self._band else 0.0)
+        return u + math.copysign(self._deadband, u) if u else u
+
+
+def case(base, *, rig: bool, integral: float | None = None, compensation: CompensationConfig | None = None,
+         naive: bool = False, seconds: float = 8.0) -> dict:
+    step = dataclasses.replace(base.reference.steps[0], at=0.0, amplitude=1.0)
+    ctl = dataclasses.replace(base.controller, integral=IntegralConfig(integral) if integral else None,
+                              compensation=compensation)
+    config = dataclasses.replace(base, controller=ctl, reference=dataclasses.replace(base.reference, steps=(step,)))
+    changes = {"friction": FRICTION, "amplifier": DEADBAND} if rig else {}
+    config = with_sim_driver(config)
+    sim = dataclasses.replace(config.driver.settings, **changes)
+    config = dataclasses.replace(config, driver=dataclasses.replace(config.driver, sections={"sim": sim}))
+    rows: list[tuple[float, float, float, float, float]] = []
+
+    class Probe:
+        def poll(self, loop) -> None:
+            truth = loop.driver.ground_truth()
+            rows.append((loop.t, loop.r, truth[0], truth[1], loop.alpha))
+
+    factory = None
+    if naive:
+        def factory(design, limit):
+            c = ObserverLqrController(design, limit, compensation=compensation)
+            c._compensate = VelocitySignOnly(compensation)  # the benchmark may reach in; the daemon may not
+            return c
+    s = build_session(config, VirtualClock(), engage_at_once=True, services=[Probe()], controller_factory=factory)
+    s.run(seconds)
+    window = [r for r in rows if WINDOW[0] <= r[0] <= WINDOW[1] + 1e-9]
+    true_alpha = [r[2] for r in window]
+    read_alpha = [r[4] for r in window]
+    return {
+        "fault": s.loop.supervisor.first_fault,
+        "max_true_error_rad": round(max(abs(r[2] - r[1]) for r in window), 4),
+        "true_peak_to_peak_rad": round(max(true_alpha) - min(true_alpha), 4),
+        "max_read_error_rad": round(max(abs(r[4] - r[1]) for r in window), 4),
+        "read_peak_to_peak_rad": round(max(read_alpha) - min(read_alpha), 4),
+        "max_abs_beta_rad": round(max(abs(r[3]) for r in rows), 4),
+        "K_i": round(s.design.K_i, 4),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.parse_args()
+    base = load_config(PAPER_SIM)
+    started = time.perf_counter()
+    exact = CompensationConfig(deadband=0.65, coulomb=COULOMB_V)
+    cases = {
+        "plain LQR, ideal plant": case(base, rig=False),
+        "plain LQR": case(base, rig=True),
+        "integral, weight 1": case(base, rig=True, integral=1.0),
+        "integral, weight 10": case(base, rig=True, integral=10.0),
+        "integral, weight 50": case(base, rig=True, integral=50.0),
+        "compensation, velocity sign only": case(base, rig=True, compensation=exact, naive=True),
+        "compensation": case(base, rig=True, compensation=exact),
+        "compensation, 75 % of the friction": case(base, rig=True, compensation=dataclasses.replace(
+            exact, coulomb=0.75 * COULOMB_V)),
+        "compensation, band 0.1 rad/s": case(base, rig=True, compensation=dataclasses.replace(exact, band=0.1)),
+        "integral 10 + compensation": case(base, rig=True, integral=10.0, compensation=exact),
+        "integral 1 + compensation": case(base, rig=True, integral=1.0, compensation=exact),
+    }
+    ideal_beta = cases["plain LQR, ideal plant"]["max_abs_beta_rad"]
+    for c in cases.values():
+        c["meets_goal"] = (c["fault"] is None and c["max_true_error_rad"] <= 0.01
+                           and c["true_peak_to_peak_rad"] < 0.02 and c["max_abs_beta_rad"] <= ideal_beta)
+    print(json.dumps({"benchmark": "friction_compensation", "window_after_step_s": WINDOW,
+                      "rig": {"arm_coulomb_nm": FRICTION.arm_coulomb, "deadband_v": DEADBAND.deadband},
+                      "compensation_coulomb_v": COULOMB_V, "cases": cases,
+                      "wall_s": round(time.perf_counter() - started, 1)}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
