@@ -18,7 +18,7 @@ QUICKSTART = REPO / "config" / "quickstart.yaml"
 
 
 def write_config(workdir: Path, *, disturbance: Optional[dict] = None, steps: Optional[list] = None,
-                 base: Path = QUICKSTART, sim: Optional[dict] = None) -> Path:
+                 base: Path = QUICKSTART, sim: Optional[dict] = None, loop: Optional[dict] = None) -> Path:
     """A copy of the quick-start config with telemetry and socket in `workdir`."""
     data = yaml.safe_load(base.read_text())
     data = copy.deepcopy(data)
@@ -29,6 +29,8 @@ def write_config(workdir: Path, *, disturbance: Optional[dict] = None, steps: Op
     if steps is not None:
         data["reference"]["steps"] = steps
     data["driver"]["sim"].update(sim or {})
+    if loop:
+        data.setdefault("loop", {}).update(loop)
     path = workdir / "config.yaml"
     path.write_text(yaml.safe_dump(data))
     return path

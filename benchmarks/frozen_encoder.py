@@ -6,8 +6,9 @@ schedule; for each, how long until the supervisor faults, and how far the true p
 gone by then. Margin: hours of normal balancing on the lockstep sim with every rule active (the
 paper's schedule repeated, with and without a disturbance, several seeds, a true plant 10 % off
 the design, no sensor noise: with noise the reading changes every tick and no count ever stands
-still), recording false trips, the longest stretch in which the pendulum count stood still and
-the largest model residual (`limits.frozen_residual`) seen. Prints one JSON object.
+still), every rule armed: a frozen-encoder fault there is a false trip; beside it the longest
+stretch in which the pendulum count stood still and the largest model residual
+(`limits.frozen_residual`). Prints one JSON object.
 
     python benchmarks/frozen_encoder.py [--hours 2]
 """
@@ -59,21 +60,24 @@ def detection(config, at: float, kind: str) -> dict:
     t_fault = sup.first.t if sup.first is not None else None
     beta_at_fault = next((abs(b) for t, b in truth if t_fault is not None and t >= t_fault - 1e-9), None)
     crossed = next((t for t, b in truth if t >= at and abs(b) > config.limits.pendulum_angle), None)
+    at_freeze = next((b for t, b in truth if t >= at - 1e-9), None)
+    later = next((b for t, b in truth if t >= at + 0.3 - 1e-9), None)
     return {"at": at, "fault": sup.first.kind.key if sup.first else None,
             "by_model": bool(sup.first and "arm's motion" in sup.first.reason),
             "detected_after_s": None if t_fault is None else round(t_fault - at, 4),
             "true_abs_beta_at_detection": beta_at_fault,
-            "true_beta_past_fall_limit_after_s": None if crossed is None else round(crossed - at, 4)}
+            "true_beta_past_fall_limit_after_s": None if crossed is None else round(crossed - at, 4),
+            "true_beta_moved_in_0.3_s": None if later is None or at_freeze is None else abs(later - at_freeze)}
 
 
 def margin(config, seconds: float) -> dict:
-    """Normal balancing: the longest count holds, the largest model residual, and how often each
-    rule would have tripped with the configured limits (the rules are measured, not armed)."""
+    """Normal balancing with every rule armed: any frozen-encoder fault is a false trip. Measured
+    beside it: how long the pendulum count (and both counts) stood still, and the largest model
+    residual (a copy of the check, restarted where the count changes)."""
     from rip_daemon.run.session import _pendulum_check
 
-    lim = config.limits
     state = {"prev": None, "since": 0.0, "longest": 0.0, "both_since": 0.0, "both_longest": 0.0,
-             "residual": 0.0, "count_trips": 0, "model_trips": 0, "tripped": False}
+             "residual": 0.0, "balanced_ticks": 0}
     check = None
 
     class Hold:
@@ -81,36 +85,28 @@ def margin(config, seconds: float) -> dict:
             if loop.supervisor.state != "balancing":
                 state["prev"] = None
                 return
+            state["balanced_ticks"] += 1
             prev = state["prev"]
             if prev is None or loop.beta != prev[1]:
                 state["since"] = loop.t
-                state["tripped"] = False
                 check.restart(loop.alpha, loop.beta)
             else:
-                residual = check.add(loop.alpha)
-                state["residual"] = max(state["residual"], residual)
-                if residual > lim.frozen_residual and not state["tripped"]:
-                    state["model_trips"] += 1
-                    state["tripped"] = True
+                state["residual"] = max(state["residual"], check.add(loop.alpha))
             if prev is None or loop.beta != prev[1] or loop.alpha != prev[0]:
                 state["both_since"] = loop.t
-            held = loop.t - state["since"]
-            if held >= lim.frozen_time - 1e-9 and not state["tripped"]:
-                state["count_trips"] += 1
-                state["tripped"] = True
-            state["longest"] = max(state["longest"], held)
+            state["longest"] = max(state["longest"], loop.t - state["since"])
             state["both_longest"] = max(state["both_longest"], loop.t - state["both_since"])
             state["prev"] = (loop.alpha, loop.beta)
 
-    disarmed = dataclasses.replace(lim, frozen_time=1e9, frozen_residual=1e9)  # measure, do not trip
-    s = build_session(dataclasses.replace(config, limits=disarmed), VirtualClock(), engage_at_once=True,
-                      services=[Hold()])
+    s = build_session(config, VirtualClock(), engage_at_once=True, services=[Hold()])
     check = _pendulum_check(s.design, config)
     s.run(seconds)
-    return {"longest_hold_s": round(state["longest"], 4), "longest_both_held_s": round(state["both_longest"], 4),
+    first = s.loop.supervisor.first
+    return {"balanced_s": round(state["balanced_ticks"] * config.period_s, 1),
+            "longest_hold_s": round(state["longest"], 4), "longest_both_held_s": round(state["both_longest"], 4),
             "largest_residual_rad": round(state["residual"], 6),
-            "would_trip_count_rule": state["count_trips"], "would_trip_model_rule": state["model_trips"],
-            "fault": s.loop.supervisor.first_fault}
+            "false_trip": bool(first and first.kind.key == "frozen_encoder"),
+            "fault": first.reason if first else None}
 
 
 def off_by(plant, signs: dict) -> object:
@@ -154,12 +150,14 @@ def main() -> None:
         "schedule, random 0.5 V at 10 Hz, seed 7": sim_with(schedule, seed=7,
                                                             disturbance=DisturbanceConfig("random", 0.5, 10.0)),
         "schedule, sine 1.5 V at 1 Hz": sim_with(schedule, disturbance=DisturbanceConfig("sine", 1.5, 1.0)),
-        "schedule, random 0.5 V, true plant +10 %": sim_with(
-            schedule, disturbance=DisturbanceConfig("random", 0.5, 10.0),
+        "schedule, random 0.3 V, true plant +10 %": sim_with(
+            schedule, disturbance=DisturbanceConfig("random", 0.3, 10.0),
             plant=off_by(base.plant, {k: 1 for k in MODEL_ERROR})),
-        "schedule, random 0.5 V, true plant +/-10 %": sim_with(
-            schedule, disturbance=DisturbanceConfig("random", 0.5, 10.0),
+        "schedule, random 0.3 V, true plant +/-10 %": sim_with(
+            schedule, disturbance=DisturbanceConfig("random", 0.3, 10.0),
             plant=off_by(base.plant, {k: (-1) ** i for i, k in enumerate(MODEL_ERROR)})),
+        "schedule, random 0.5 V, pendulum zero 0.02 rad off": sim_with(
+            schedule, disturbance=DisturbanceConfig("random", 0.5, 10.0), pendulum_offset=0.02),
     }
     margins = {name: margin(cfg, seconds) for name, cfg in cases.items()}
     lim = base.limits
@@ -173,7 +171,8 @@ def main() -> None:
         "summary": {kind: summary(d) for kind, d in detections.items()},
         "simulated_hours_per_case": args.hours,
         "margins": margins,
-        "false_trips": sum(m["would_trip_count_rule"] + m["would_trip_model_rule"] for m in margins.values()),
+        "false_trips": sum(m["false_trip"] for m in margins.values()),
+        "balanced_hours": round(sum(m["balanced_s"] for m in margins.values()) / 3600.0, 3),
         "longest_normal_hold_s": longest,
         "margin_ratio_frozen_time_over_longest_hold": lim.frozen_time / longest if longest else None,
         "largest_normal_residual_rad": residual,

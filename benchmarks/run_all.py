@@ -33,6 +33,11 @@ SHORT = {
 LONG = {
     "run_10min": ["benchmarks/soak.py", "--seconds", "600"],
     "soak_1h": ["benchmarks/soak.py", "--seconds", "3600", "--disturbance", "random,0.5,10", "--noise", "0.0005"],
+    # the same with the overrun fault made tolerant of this VM's stalls, so the frozen-encoder rules
+    # are watched for the whole time (the overruns are still counted and reported)
+    "run_10min_tolerant": ["benchmarks/soak.py", "--seconds", "600", "--max-consecutive-overruns", "50"],
+    "soak_1h_tolerant": ["benchmarks/soak.py", "--seconds", "3600", "--disturbance", "random,0.5,10",
+                         "--noise", "0.0005", "--max-consecutive-overruns", "50"],
 }
 
 
@@ -158,14 +163,14 @@ def render() -> str:
                          f"{f(sm['true_abs_beta_at_detection_max'], 3)} rad, all before the fall limit: "
                          f"{sm['all_detected_before_the_fall_limit']}.")
         lines += ["", f"Normal balancing, {r['simulated_hours_per_case']} simulated hours per case, no sensor noise, "
-                  "both rules measured (a trip is counted where one would have fired):", "",
-                  "| case | pendulum count held (s) | both counts held (s) | largest residual (rad) | count-rule trips "
-                  "| model-rule trips | fault |", "|---|---|---|---|---|---|---|"]
+                  "every rule armed:", "",
+                  "| case | balanced (s) | pendulum count held (s) | both counts held (s) | largest residual (rad) "
+                  "| false trip | fault |", "|---|---|---|---|---|---|---|"]
         for name, m in r["margins"].items():
-            lines.append(f"| {name} | {f(m['longest_hold_s'], 3)} | {f(m['longest_both_held_s'], 3)} | "
-                         f"{f(m['largest_residual_rad'], 4)} | {m['would_trip_count_rule']} | "
-                         f"{m['would_trip_model_rule']} | {cell(m['fault'] or 'none')} |")
-        lines += ["", f"False trips: {r['false_trips']}. Margins: frozen_time / longest hold "
+            lines.append(f"| {name} | {m['balanced_s']} | {f(m['longest_hold_s'], 3)} | {f(m['longest_both_held_s'], 3)} | "
+                         f"{f(m['largest_residual_rad'], 4)} | {'yes' if m['false_trip'] else 'no'} | "
+                         f"{cell(m['fault'] or 'none')} |")
+        lines += ["", f"False trips: {r['false_trips']} in {r['balanced_hours']} h of balancing. Margins: frozen_time / longest hold "
                   f"{f(r['margin_ratio_frozen_time_over_longest_hold'], 2)}x, frozen_residual / largest residual "
                   f"{f(r['margin_ratio_frozen_residual_over_largest'], 2)}x.", ""]
     rec = load("friction_compensation")
@@ -185,7 +190,9 @@ def render() -> str:
         lines += ["", "Goal: max true error <= 0.01 rad, peak to peak < 0.02 rad, max |beta| no worse than the "
                   "ideal plant's.", ""]
     for name, title in (("run_10min", "Ten minutes at 200 Hz (issues 3, 9)"),
-                        ("soak_1h", "One-hour soak with a random disturbance and encoder noise (issues 5, 9)")):
+                        ("soak_1h", "One-hour soak with a random disturbance and encoder noise (issues 5, 9)"),
+                        ("run_10min_tolerant", "Ten minutes at 200 Hz, overrun fault after 50 late ticks in a row"),
+                        ("soak_1h_tolerant", "One-hour soak, overrun fault after 50 late ticks in a row")):
         rec = load(name)
         if rec:
             r = rec["result"]

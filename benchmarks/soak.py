@@ -33,6 +33,8 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--disturbance", help="kind,amplitude,frequency, e.g. random,0.5,10")
     ap.add_argument("--noise", type=float, default=0.0, help="encoder noise std (rad) on both readings")
+    ap.add_argument("--max-consecutive-overruns", type=int,
+                    help="loop.max_consecutive_overruns for the run (default: the config's, 3)")
     ap.add_argument("--sample-every", type=float, default=10.0)
     ap.add_argument("--warmup", type=float, default=10.0)
     ap.add_argument("--out", help="also write the JSON here")
@@ -44,7 +46,9 @@ def main() -> None:
     if args.disturbance:
         kind, amplitude, frequency = args.disturbance.split(",")
         disturbance = {"kind": kind, "amplitude": float(amplitude), "frequency": float(frequency)}
-    config = write_config(work, disturbance=disturbance, sim={"noise_std": args.noise} if args.noise else None)
+    loop = {"max_consecutive_overruns": args.max_consecutive_overruns} if args.max_consecutive_overruns else None
+    config = write_config(work, disturbance=disturbance, sim={"noise_std": args.noise} if args.noise else None,
+                          loop=loop)
     started = time.monotonic()
     proc = start_daemon(config, args.seconds)
     samples, statuses = [], []
@@ -68,6 +72,8 @@ def main() -> None:
     after_warmup = [s for s in samples if s[0] >= args.warmup]
     result = {
         "seconds": args.seconds, "disturbance": disturbance, "noise_std": args.noise, "exit_code": proc.returncode,
+        "max_consecutive_overruns": args.max_consecutive_overruns or 3,
+        "frozen_encoder_fault": bool(log["fault"] and log["fault"].startswith("frozen encoder")),
         "frozen_time_s": _frozen_time(config),
         "ticks": log["ticks"], "telemetry_rows": rows, "rows_equal_ticks": rows == log["ticks"],
         "overruns": log["overruns"], "falls": log["falls"], "fault": log["fault"], "stop_reason": log["reason"],

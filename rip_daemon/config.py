@@ -105,10 +105,9 @@ class LimitsConfig:
     # 0.6 rad after 0.33-0.69 s. 0.5 s keeps a 1.45x margin over that hold: see docs/design.md.
     frozen_time: float = field(default=0.5, metadata={"positive": True})
     # rad: how far the arm's measured motion may say the pendulum moved while its count stood
-    # still (rip_daemon/safety/pendulum_check.py). Normal balancing stayed within 4.2 mrad (about
-    # 1.4 counts of 2048) over six simulated hours; a frozen pendulum encoder passes 6 mrad after
-    # 0.065-0.37 s.
-    frozen_residual: float = field(default=0.006, metadata={"positive": True})
+    # still (rip_daemon/safety/pendulum_check.py); docs/design.md gives the normal residuals and
+    # the detection times this default was chosen from.
+    frozen_residual: float = field(default=0.005, metadata={"positive": True})
     max_jump: float = field(default=0.5, metadata={"positive": True})  # rad in one tick
 
 

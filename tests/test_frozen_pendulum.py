@@ -4,8 +4,6 @@ normal balancing (disturbed, on a plant the design got wrong) it must leave alon
 from __future__ import annotations
 
 import dataclasses
-import math
-
 import pytest
 
 from furuta.linear import linearise
@@ -42,18 +40,33 @@ def held_count_residuals(eq: PendulumEquation, beta0: float, arm_accel: float, s
     return [check.add(0.5 * arm_accel * (k * T) ** 2) for k in range(1, int(round(seconds / T)) + 1)]
 
 
+def still_pendulum_arm_accel(config, beta0: float) -> float:
+    """The arm-tip acceleration that holds a rod on a moving pivot still at beta0: L1 alpha'' = g beta0."""
+    return config.plant.gravity * beta0 / config.plant.arm_length
+
+
 def test_an_arm_that_holds_the_pendulum_still_is_consistent(paper_config):
-    """The arm accelerating exactly as a still, tilted pendulum needs (coupling alpha'' = -g_b beta0)."""
+    """The arm accelerating exactly as a still, tilted pendulum needs, from the physics alone."""
     eq = equation(paper_config)
-    beta0 = 0.02
-    residuals = held_count_residuals(eq, beta0, -eq.gravity * beta0 / eq.coupling, 0.4)
+    residuals = held_count_residuals(eq, 0.02, still_pendulum_arm_accel(paper_config, 0.02), 0.4)
     assert max(residuals) < 2e-4  # well under one count (3.07 mrad)
 
 
-def test_a_still_arm_cannot_hold_a_tilted_pendulum(paper_config):
-    """At 0.05 rad with the arm at rest, gravity alone moves the pendulum by centimetres in 0.3 s."""
-    residuals = held_count_residuals(equation(paper_config), 0.05, 0.0, 0.3)
-    assert max(residuals) > 3 * paper_config.limits.frozen_residual
+def test_an_arm_that_changes_its_acceleration_drags_the_pendulum_away(paper_config):
+    """A constant acceleration could be held by a pendulum tilted just so (its zero unknown);
+    an arm that accelerates and then coasts cannot leave it still."""
+    check = FrozenPendulumCheck(equation(paper_config), T, max_window_s=1.0)
+    check.restart(0.0, 0.02)
+    residuals = [check.add(0.5 * 20.0 * min(t, 0.1) ** 2 + 20.0 * 0.1 * max(t - 0.1, 0.0))
+                 for t in (k * T for k in range(1, 61))]
+    assert max(residuals[:15]) < 1e-9 and max(residuals) > 2 * paper_config.limits.frozen_residual
+
+
+def test_a_zero_set_off_is_not_a_fall(paper_config):
+    """A still arm under a still count is a balanced pendulum whose zero is off by beta0: the fit
+    takes the offset as unknown, so that must stay consistent."""
+    residuals = held_count_residuals(equation(paper_config), 0.02, 0.0, 0.4)
+    assert max(residuals) < 2e-4
 
 
 def test_the_supervisor_faults_when_the_arm_says_the_pendulum_moved(paper_config):
@@ -61,8 +74,8 @@ def test_the_supervisor_faults_when_the_arm_says_the_pendulum_moved(paper_config
     sup = Supervisor(paper_config.limits, T, engage_at_once=True,
                      pendulum_check=FrozenPendulumCheck(eq, T, max_window_s=paper_config.limits.frozen_time))
     t = 0.0
-    for k in range(int(0.3 / T)):  # the count stays at 0 while the arm swings off at 20 rad/s^2
-        sup.observe(t, 0.5 * 20.0 * t * t, 0.0, 0.3)
+    for k in range(int(0.3 / T)):  # the count stays at 0 while the arm swings off, then coasts
+        sup.observe(t, 0.5 * 20.0 * min(t, 0.1) ** 2 + 2.0 * max(t - 0.1, 0.0), 0.0, 0.3)
         t += T
         if sup.state is not State.BALANCING:
             break
@@ -82,7 +95,7 @@ def run_with_truth(config, seconds: float):
     return session.loop.supervisor, applied
 
 
-@pytest.mark.parametrize("at", [2.0, 11.1, 25.0])
+@pytest.mark.parametrize("at", [2.0, 11.1, 25.0])  # three of the benchmark's 15 moments; 12 of 15 are within 0.3 s
 def test_a_frozen_pendulum_encoder_is_caught_within_0_3_s_and_the_motor_cut(paper_config, at):
     cfg = with_sim(paper_config, faults=(FaultConfig(at=at, kind="frozen_pendulum_encoder"),))
     sup, applied = run_with_truth(cfg, at + 1.0)
@@ -98,10 +111,73 @@ def off_by_ten_percent(plant):
     return dataclasses.replace(plant, **{n: getattr(plant, n) * (1.1 if i % 2 else 0.9) for i, n in enumerate(names)})
 
 
-@pytest.mark.parametrize("truth", ["design", "10 % off"])
-def test_disturbed_balancing_on_a_mismatched_plant_is_not_a_frozen_encoder(paper_config, truth):
+class Holds:
+    """Counts the pendulum-count holds of at least 0.1 s while balancing (so the check was asked)."""
+
+    def __init__(self) -> None:
+        self.prev = None
+        self.since = 0.0
+        self.long = 0
+
+    def poll(self, loop) -> None:
+        if loop.beta != self.prev:
+            if loop.t - self.since >= 0.1 and loop.supervisor.state == "balancing":
+                self.long += 1
+            self.since, self.prev = loop.t, loop.beta
+
+
+@pytest.mark.parametrize("truth, offset, volts", [("design", 0.0, 0.5), ("10 % off", 0.0, 0.3), ("design", 0.02, 0.5)])
+def test_disturbed_balancing_is_not_a_frozen_encoder(paper_config, truth, offset, volts):
+    """A random disturbance, a true plant 10 % off, a pendulum zero set 0.02 rad off."""
     plant = paper_config.plant if truth == "design" else off_by_ten_percent(paper_config.plant)
-    cfg = with_sim(paper_config, plant=plant, seed=3, disturbance=DisturbanceConfig("random", 0.5, 10.0))
-    sup, _ = run_with_truth(cfg, 40.0)
-    assert sup.first is None or sup.first.kind is not FaultKind.FROZEN_ENCODER, sup.first
-    assert not math.isnan(sup.limits.frozen_residual)
+    cfg = with_sim(paper_config, plant=plant, seed=3, pendulum_offset=offset,
+                   disturbance=DisturbanceConfig("random", volts, 10.0))
+    holds = Holds()
+    s = build_session(with_sim_driver(cfg), VirtualClock(), engage_at_once=True, services=[holds])
+    s.run(40.0)
+    assert s.loop.supervisor.first is None and s.loop.supervisor.falls == 0, s.loop.supervisor.first
+    assert holds.long > 5  # the check really had holds to judge
+
+
+def consistent_hold(config, seconds: float):
+    """Readings of a pendulum held still at 0.02 rad by the arm, swinging at 1.5 rad/s, accelerating as it must."""
+    a = still_pendulum_arm_accel(config, 0.02)
+    return [(1.5 * k * T + 0.5 * a * (k * T) ** 2, 0.02) for k in range(int(round(seconds / T)))]
+
+
+def checked_supervisor(config) -> Supervisor:
+    return Supervisor(config.limits, T, engage_at_once=True,
+                      pendulum_check=FrozenPendulumCheck(equation(config), T, max_window_s=config.limits.frozen_time))
+
+
+def test_a_missed_reading_in_a_hold_is_not_taken_for_arm_motion(paper_config):
+    """The held arm angle of a missed reading looks like a jerk of the arm; it must be skipped."""
+    sup = checked_supervisor(paper_config)
+    readings = consistent_hold(paper_config, 0.4)
+    for k, (alpha, beta) in enumerate(readings):
+        t = k * T
+        if k in (20, 45):
+            sup.on_missed_reading(t, readings[k - 1], 0.3)
+        else:
+            sup.observe(t, alpha, beta, 0.3)
+    assert sup.first is None
+    control = checked_supervisor(paper_config)  # the same stale sample taken as fresh trips it
+    for k, (alpha, beta) in enumerate(readings):
+        control.observe(k * T, *(readings[k - 1] if k in (20, 45) else (alpha, beta)), 0.3)
+    assert control.first is not None and control.first.kind is FaultKind.FROZEN_ENCODER
+
+
+def test_a_late_tick_restarts_the_fit(paper_config):
+    """A reading taken half a period late (the arm at 3 rad/s) is not one period after the last."""
+    a = still_pendulum_arm_accel(paper_config, 0.02)
+    sup = checked_supervisor(paper_config)
+    for k in range(int(0.4 / T)):
+        t = k * T + (0.5 * T if k == 30 else 0.0)  # when the sample was really taken
+        sup.on_timing(k * T, 0, 0, 0.5 * T if k == 30 else 0.0)
+        sup.observe(k * T, 3.0 * t + 0.5 * a * t * t, 0.02, 0.3)
+    assert sup.first is None
+    control = checked_supervisor(paper_config)  # the same late sample taken as on time trips it
+    for k in range(int(0.4 / T)):
+        t = k * T + (0.5 * T if k == 30 else 0.0)
+        control.observe(k * T, 3.0 * t + 0.5 * a * t * t, 0.02, 0.3)
+    assert control.first is not None and control.first.kind is FaultKind.FROZEN_ENCODER

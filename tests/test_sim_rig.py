@@ -97,8 +97,8 @@ def test_stiction_below_coulomb_is_refused_naming_the_key():
 def test_the_amplifier_deadband_gain_and_offset(u, motor):
     clock = VirtualClock()
     d = driver(clock, amplifier=AmplifierConfig(deadband=0.65, gain=2.0, offset=0.1))
-    assert d.write(u) == u                       # the driver's output is what the host wrote
-    assert d.motor_voltage == pytest.approx(motor)
+    assert d.write(u) == u and d.output_voltage == u  # the driver's output is what the host wrote
+    assert d.applied_voltage == pytest.approx(motor)  # the motor gets the amplifier's output
 
 
 def test_inside_the_deadband_the_motor_gets_nothing():

@@ -108,7 +108,7 @@ def test_each_injected_fault_ends_at_zero_volts_in_the_tick_it_is_detected(paper
     else:
         assert rows[i]["fault"] == sup.first_fault  # the reason, in the telemetry
     t_fault = float(rows[i]["t"])
-    # both readings frozen: only the count rule can tell; the pendulum alone: the arm's motion, in 0.3 s
+    # both readings frozen: the count rule (frozen_time); the pendulum alone: the arm's motion, here within 0.3 s
     expected_by = 2.0 + {"frozen_encoder": cfg.limits.frozen_time, "frozen_pendulum_encoder": 0.3}.get(kind, 0.0)
     assert 2.0 <= t_fault <= expected_by + 1e-9, (kind, t_fault)
 

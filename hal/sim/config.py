@@ -67,6 +67,7 @@ class SimConfig:
     seed: int = 0
     encoder_counts_per_rev: int = field(default=2048, metadata={"positive": True})
     noise_std: float = field(default=0.0, metadata={"non_negative": True})
+    pendulum_offset: float = 0.0  # rad: a mis-set pendulum zero; the upright pendulum reads this
     substeps: int = field(default=4, metadata={"positive": True, "max": 1000})
     # A hand holds the pendulum still until this time, or until the motor first gets a
     # non-zero voltage, whichever comes first (a person lets go when balancing starts).

@@ -49,7 +49,7 @@ class SimDriver(Driver):
         self._released_at = config.held_until
         self._t0 = 0.0
         self._volts = 0.0
-        self._frozen_reading: tuple[float, float] | None = None
+        self._frozen: dict[str, tuple[float, float]] = {}  # the reading each freeze fault holds
 
     # ----- driver hooks ----------------------------------------------------------------
     def _open(self) -> None:
@@ -70,14 +70,10 @@ class SimDriver(Driver):
             return (math.nan, math.nan)
         reading = self._delay(self._measure())
         if fault == "frozen_encoder":  # both readings stand still (a host-side or DAQ fault)
-            if self._frozen_reading is None:
-                self._frozen_reading = reading
-            return self._frozen_reading
+            return self._frozen.setdefault(fault, reading)
         alpha, beta = reading
         if fault == "frozen_pendulum_encoder":  # the pendulum's count stands still, the arm's counts on
-            if self._frozen_reading is None:
-                self._frozen_reading = (alpha, beta)
-            return (alpha, self._frozen_reading[1])
+            return (alpha, self._frozen.setdefault(fault, reading)[1])
         if fault == "encoder_jump":
             alpha += ENCODER_JUMP_RAD
         return (alpha, beta)
@@ -110,13 +106,13 @@ class SimDriver(Driver):
 
     @property
     def applied_voltage(self) -> float:
-        """The driver's output voltage now (what the host wrote and the amplifier receives)."""
-        return self._volts
+        """The voltage the simulated motor sees now (after the amplifier), before the disturbance."""
+        return self._amplifier(self._volts)
 
     @property
-    def motor_voltage(self) -> float:
-        """What the simulated amplifier puts on the motor now, before the disturbance."""
-        return self._amplifier(self._volts)
+    def output_voltage(self) -> float:
+        """The driver's output now: what the host wrote and the amplifier receives."""
+        return self._volts
 
     # ----- the plant -------------------------------------------------------------------
     def _advance_to(self, t: float) -> None:
@@ -149,10 +145,11 @@ class SimDriver(Driver):
         self._plant_t = n * h
 
     def _measure(self) -> tuple[float, float]:
-        """Encoder readings: quantised to whole counts, plus optional Gaussian noise."""
+        """Encoder readings: quantised to whole counts (the pendulum's from a zero that may be off
+        by `pendulum_offset`), plus optional Gaussian noise."""
         q = self._quantum
         alpha, beta = self._state[0], self._state[1]
-        beta = wrap_angle(beta)
+        beta = wrap_angle(beta + self._config.pendulum_offset)
         alpha = round(alpha / q) * q
         beta = round(beta / q) * q
         sigma = self._config.noise_std

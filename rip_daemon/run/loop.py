@@ -102,7 +102,7 @@ class ControlLoop:
                     deadline = t0 + k * period
                     self._note_overrun(deadline - t0, missed)
                 else:
-                    self.supervisor.on_timing(k * period, 0, self.overruns)
+                    self.supervisor.on_timing(k * period, 0, self.overruns, late)
                 self._tick(k * period, late, wall_started)
                 k += 1
                 for service in self.services:

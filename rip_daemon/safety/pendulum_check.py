@@ -10,40 +10,52 @@ arm's acceleration alone:
 While the count is held at beta0, the pendulum's true offset e = beta - beta0 obeys
 
     e[k+1] - 2 e[k] + e[k-1] = coupling (alpha[k+1] - 2 alpha[k] + alpha[k-1])
-                               + dt^2 gravity (e[k] + beta0) + dt damping (e[k] - e[k-1])
+                               + dt^2 gravity (e[k] + beta0 - b) + dt damping (e[k] - e[k-1])
 
-(the equation above, sampled; exact for a still pendulum on a uniformly accelerating arm). The
-start of a hold leaves e[0] and e[1] unknown, so the check fits the recursion's two free
-solutions to the hold by least squares and asks how far the part forced by the measured arm and
-beta0 lies from them at the latest sample. A balanced pendulum that truly stays inside one count
-keeps that residual within about one count; a pendulum whose encoder froze while the arm, driven
-by a controller that no longer sees it, swings it away does not. docs/design.md gives figures.
+(the equation above, sampled; exact for a still pendulum on a uniformly accelerating arm), with
+b the reading of the truly upright pendulum (a zero set a little off). The start of a hold leaves
+e[0] and e[1] unknown, and b is unknown too, so the check fits the three free solutions (two of
+the recursion, one of a unit b) to the hold by least squares and asks how far the part forced by
+the measured arm lies from them at the latest sample. A balanced pendulum that truly stays
+inside one count keeps that residual within about one count; a pendulum whose encoder froze
+while the arm, driven by a controller that no longer sees it, swings it away does not.
+
+The samples must be one period apart and fresh: the supervisor restarts the fit after a held
+(missed) reading or a late tick. docs/design.md gives the figures.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Optional
+
+import numpy.typing as npt
+
+_WINDOW_CAP_S = 0.6  # longer holds restart the fit: the free solutions grow like exp(10.7 t)
 
 
 @dataclass(frozen=True)
 class PendulumEquation:
     """The voltage-free pendulum equation: beta'' = coupling alpha'' + gravity beta + damping beta'."""
 
-    coupling: float   # 1/1: how the arm's acceleration drags the pendulum (-1.5 L1/L2 here)
+    coupling: float   # rad/rad: how the arm's acceleration drags the pendulum (-1.5 L1/L2 here)
     gravity: float    # 1/s^2: the upright pendulum's gravity term
     damping: float    # 1/s: the pendulum's own damping
 
     @classmethod
-    def from_model(cls, a: Any, b: Any) -> Optional["PendulumEquation"]:
+    def from_model(cls, a: npt.ArrayLike, b: npt.ArrayLike) -> Optional["PendulumEquation"]:
         """From the linear model (A 4x4, B 4x1, x = [alpha, beta, alpha', beta']); None when the
-        voltage does not reach the arm (nothing to eliminate it with)."""
-        b_arm, b_pend = float(b[2][0]), float(b[3][0])
+        voltage does not reach the arm, or the difference of the rows keeps an arm-rate or
+        arm-angle term (then it is not the equation above)."""
+        a = [[float(v) for v in row] for row in a]  # type: ignore[union-attr]
+        b_arm, b_pend = float(b[2][0]), float(b[3][0])  # type: ignore[index]
         if b_arm == 0.0:
             return None
         k = b_pend / b_arm
-        return cls(coupling=k, gravity=float(a[3][1]) - k * float(a[2][1]),
-                   damping=float(a[3][3]) - k * float(a[2][3]))
+        scale = max(abs(v) for row in a for v in row)
+        if abs(a[3][2] - k * a[2][2]) > 1e-9 * scale or abs(a[3][0] - k * a[2][0]) > 1e-9 * scale:
+            return None
+        return cls(coupling=k, gravity=a[3][1] - k * a[2][1], damping=a[3][3] - k * a[2][3])
 
 
 class FrozenPendulumCheck:
@@ -52,61 +64,83 @@ class FrozenPendulumCheck:
     def __init__(self, equation: PendulumEquation, period_s: float, max_window_s: float) -> None:
         self.eq = equation
         self.dt = period_s
-        self.max_samples = max(3, int(round(max_window_s / period_s)))
+        self.max_samples = max(4, int(round(min(max_window_s, _WINDOW_CAP_S) / period_s)))
         self.samples = 0
-        self.held_for = 0.0
+        self.held_for = 0.0   # s the current count has stood still
         self._beta0 = 0.0
-        self._alphas = (0.0, 0.0)               # the last two arm readings
-        self._forced = (0.0, 0.0)               # the last two samples of each solution
-        self._free1 = (1.0, 0.0)
-        self._free2 = (0.0, 1.0)
-        self._sums = [0.0] * 6
+        self._alphas = (0.0, 0.0)   # the last two arm readings
+        # the last two samples of the forced solution and of the three free ones
+        self._last: list[tuple[float, float]] = [(0.0, 0.0)] * 4
+        self._gram = [[0.0] * 3 for _ in range(3)]   # sums of free_i * free_j
+        self._cross = [0.0] * 3                      # sums of free_i * forced
 
     def restart(self, alpha: float, beta: float) -> None:
-        """A new hold begins at this reading (the count changed, or balancing began)."""
+        """A new hold begins at this reading (the count changed, balancing began, or a gap)."""
         self._beta0 = beta
         self._alphas = (alpha, alpha)
-        self._sums = [0.0] * 6
+        self._last = [(0.0, 0.0)] * 4
+        self._gram = [[0.0] * 3 for _ in range(3)]
+        self._cross = [0.0] * 3
         self.samples = 0
         self.held_for = 0.0
-        self._accumulate(0.0, 1.0, 0.0)
+        self._accumulate((0.0, 1.0, 0.0, 0.0))
 
     def add(self, alpha: float) -> float:
-        """One more tick of the same pendulum count: the residual (rad) at this sample."""
+        """One more tick (one period later) of the same pendulum count: the residual (rad) now."""
         self.held_for += self.dt
-        if self.samples >= self.max_samples:  # a long hold (only at exactly 0 V): start afresh
+        if self.samples >= self.max_samples:  # a long hold: start the fit afresh here
             held_for = self.held_for
             self.restart(alpha, self._beta0)
             self.held_for = held_for
             return 0.0
         older, old = self._alphas
         self._alphas = (old, alpha)
-        if self.samples == 1:  # e[0] and e[1] are the free solutions' starting values
-            return self._accumulate(0.0, 0.0, 1.0)
-        arm = self.eq.coupling * (alpha - 2.0 * old + older)
-        return self._accumulate(self._step(self._forced, arm, self._beta0),
-                                self._step(self._free1, 0.0, 0.0), self._step(self._free2, 0.0, 0.0))
+        if self.samples == 1:  # e[0] and e[1] are the two recursion solutions' starting values
+            return self._accumulate((0.0, 0.0, 1.0, 0.0))
+        eq, dt2 = self.eq, self.dt * self.dt
+        arm = eq.coupling * (alpha - 2.0 * old + older)
+        forced = self._step(self._last[0], arm + dt2 * eq.gravity * self._beta0)
+        free1 = self._step(self._last[1], 0.0)
+        free2 = self._step(self._last[2], 0.0)
+        offset = self._step(self._last[3], -dt2 * eq.gravity)  # the response to b = 1
+        return self._accumulate((forced, free1, free2, offset))
 
-    def _step(self, last_two: tuple[float, float], arm: float, beta0: float) -> float:
+    def _step(self, last_two: tuple[float, float], drive: float) -> float:
         e_prev, e = last_two
-        dt = self.dt
-        return 2.0 * e - e_prev + arm + dt * dt * self.eq.gravity * (e + beta0) + dt * self.eq.damping * (e - e_prev)
+        eq, dt = self.eq, self.dt
+        return 2.0 * e - e_prev + drive + dt * dt * eq.gravity * e + dt * eq.damping * (e - e_prev)
 
-    def _accumulate(self, forced: float, f1: float, f2: float) -> float:
-        self._forced = (self._forced[1], forced)
-        self._free1 = (self._free1[1], f1)
-        self._free2 = (self._free2[1], f2)
-        s = self._sums
-        s[0] += f1 * f1
-        s[1] += f1 * f2
-        s[2] += f2 * f2
-        s[3] += f1 * forced
-        s[4] += f2 * forced
-        s[5] += forced * forced
+    def _accumulate(self, values: tuple[float, float, float, float]) -> float:
+        self._last = [(last[1], v) for last, v in zip(self._last, values)]
+        forced, free = values[0], values[1:]
+        for i in range(3):
+            self._cross[i] += free[i] * forced
+            for j in range(3):
+                self._gram[i][j] += free[i] * free[j]
         self.samples += 1
-        det = s[0] * s[2] - s[1] * s[1]
-        if self.samples < 3 or det <= 1e-12 * s[0] * s[2]:
+        if self.samples < 4:
             return 0.0
-        c1 = (s[1] * s[4] - s[2] * s[3]) / det  # least squares: forced + c1 f1 + c2 f2 ~ 0
-        c2 = (s[1] * s[3] - s[0] * s[4]) / det
-        return abs(forced + c1 * f1 + c2 * f2)
+        coef = _solve3(self._gram, [-c for c in self._cross])  # forced + sum coef_i free_i ~ 0
+        if coef is None:
+            return 0.0
+        return abs(forced + sum(c * f for c, f in zip(coef, free)))
+
+
+def _solve3(m: list[list[float]], rhs: list[float]) -> Optional[list[float]]:
+    """x with m x = rhs for a symmetric positive 3x3 m (Gaussian elimination, partial pivoting);
+    None when m is too close to singular to trust."""
+    a = [row[:] + [r] for row, r in zip(m, rhs)]
+    scale = max(abs(a[i][i]) for i in range(3)) or 1.0
+    for col in range(3):
+        pivot = max(range(col, 3), key=lambda r: abs(a[r][col]))
+        if abs(a[pivot][col]) <= 1e-13 * scale:
+            return None
+        a[col], a[pivot] = a[pivot], a[col]
+        for r in range(col + 1, 3):
+            f = a[r][col] / a[col][col]
+            for c in range(col, 4):
+                a[r][c] -= f * a[col][c]
+    x = [0.0, 0.0, 0.0]
+    for r in (2, 1, 0):
+        x[r] = (a[r][3] - sum(a[r][c] * x[c] for c in range(r + 1, 3))) / a[r][r]
+    return x

@@ -61,6 +61,8 @@ class Supervisor:
         self._beta_still_since = 0.0
         self._alpha_still_since = 0.0
         self._pendulum_check = pendulum_check  # the model-based frozen-pendulum check, if any
+        self._irregular_sample = False  # this tick's reading is held or late: the check skips it
+        self._check_restart = True      # ... and starts its fit afresh at the next regular one
 
     # ----- what status and the exit code read ------------------------------------------
     @property
@@ -83,6 +85,12 @@ class Supervisor:
     # ----- events the loop reports, once per tick ----------------------------------------
     def observe(self, t: float, alpha: float, beta: float, u_applied: float) -> State:
         """Check this tick's reading (u_applied: the voltage on the motor until now)."""
+        try:
+            return self._observe(t, alpha, beta, u_applied)
+        finally:
+            self._irregular_sample = False
+
+    def _observe(self, t: float, alpha: float, beta: float, u_applied: float) -> State:
         if self.state is State.STOPPED:
             return self.state
         if not (math.isfinite(alpha) and math.isfinite(beta)):
@@ -109,8 +117,7 @@ class Supervisor:
             if self._may_engage(t, alpha, beta):
                 self.engaged_at = t
                 self._beta_still_since = self._alpha_still_since = t
-                if self._pendulum_check is not None:
-                    self._pendulum_check.restart(alpha, beta)
+                self._check_restart = True
                 self._change(State.BALANCING, f"pendulum upright (beta={beta:.3f} rad)")
             return self.state
         if abs(beta) > self.limits.pendulum_angle:
@@ -129,6 +136,7 @@ class Supervisor:
         until then one stale sample is what the observer gets, as a real sampler would hold it.
         """
         self.missed_readings += 1
+        self._irregular_sample = True
         self.observe(t, held[0], held[1], u_applied)
         return held
 
@@ -143,8 +151,12 @@ class Supervisor:
         return self.fault(t, FaultKind.OUTPUT_UNCONFIRMED,
                           "the device did not confirm 0 V: the motor may still be energised")
 
-    def on_timing(self, t: float, missed_periods: int, missed_in_all: int) -> State:
-        """How late this tick started: `missed_periods` whole periods (0: on time)."""
+    def on_timing(self, t: float, missed_periods: int, missed_in_all: int, late_s: float = 0.0) -> State:
+        """How late this tick started: `missed_periods` whole periods (0: on time), `late_s` the
+        lateness within the period (over a tenth of it, this tick's sample is not one period after
+        the last, and the frozen-pendulum check must not take it as if it were)."""
+        if missed_periods or late_s > 0.1 * self.period_s:
+            self._irregular_sample = True
         if missed_periods == 0:
             self.consecutive_late = 0
             return self.state
@@ -217,8 +229,11 @@ class Supervisor:
         lim = self.limits
         check = self._pendulum_check
         if check is not None:
-            if db != 0.0:
+            if self._irregular_sample:
+                self._check_restart = True
+            elif db != 0.0 or self._check_restart:
                 check.restart(alpha, beta)
+                self._check_restart = False
             else:
                 moved = check.add(alpha)
                 if moved > lim.frozen_residual:
