@@ -29,6 +29,7 @@ SHORT = {
     "driver_io": ["benchmarks/driver_io.py"],
     "frozen_encoder": ["benchmarks/frozen_encoder.py", "--hours", "1"],
     "friction_compensation": ["benchmarks/friction_compensation.py"],
+    "robustness_speed": ["benchmarks/robustness_speed.py"],
 }
 LONG = {
     "run_10min": ["benchmarks/soak.py", "--seconds", "600"],
@@ -173,6 +174,14 @@ def render() -> str:
         lines += ["", f"False trips: {r['false_trips']} in {r['balanced_hours']} h of balancing. Margins: frozen_time / longest hold "
                   f"{f(r['margin_ratio_frozen_time_over_longest_hold'], 2)}x, frozen_residual / largest residual "
                   f"{f(r['margin_ratio_frozen_residual_over_largest'], 2)}x.", ""]
+    rec = load("robustness_speed")
+    if rec:
+        r = rec["result"]
+        lines += ["## Robustness sweep speed (issue 10)", "", f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+                  f"{r['samples']} samples of {r['duration_s']:g} s on {r['cores']} cores: {r['wall_s_1_worker']} s with 1 "
+                  f"worker, {r['wall_s_2_workers']} s with 2, {r['speedup_2_over_1']}x; identical results: "
+                  f"{r['identical_results']}; balanced {100 * r['balanced_fraction']:.1f} %. Goal (<= 60 s, >= 1.7x): "
+                  f"{'met' if r['meets_goal'] else 'not met'}.", ""]
     rec = load("friction_compensation")
     if rec:
         r = rec["result"]

@@ -63,6 +63,10 @@ def _parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plot", help="draw a run's telemetry CSV to PNG")
     pl.add_argument("csv", metavar="RUN.csv")
     pl.add_argument("-o", "--output", metavar="OUT.png")
+
+    from rip_daemon.robustness.command import add_parser as add_robustness
+
+    add_robustness(sub, _positive_float)
     return p
 
 
@@ -111,7 +115,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except UsageError as exc:
         print(f"rip-daemon: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    quiet = args.command in ("design", "simulate", "status", "stop", "plot")
+    quiet = args.command in ("design", "simulate", "status", "stop", "plot", "robustness")
     configure_logging(logging.WARNING if quiet else logging.INFO)
     try:
         return _dispatch(args)
@@ -180,6 +184,10 @@ def _dispatch(args: argparse.Namespace) -> int:
             raise UsageError(f"argument --rate: at most loop.rate_hz ({config.loop.rate_hz:g} Hz), got {args.rate:g}")
         probe(config, duration=args.duration, rate_hz=args.rate)
         return 0
+    if cmd == "robustness":
+        from rip_daemon.robustness.command import run as run_robustness
+
+        return run_robustness(args, load_config)
     if cmd == "plot":
         from rip_daemon.reports.plot import plot_run
 

@@ -1,0 +1,1 @@
+"""`robustness`: how much model error the design survives (Monte Carlo over the true plant)."""

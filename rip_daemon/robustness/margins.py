@@ -1,0 +1,121 @@
+"""Stability margins of the nominal sampled loop, broken at the plant input.
+
+The controller (observer + LQR, integral action included) is the discrete system from the
+readings y to the commanded voltage u_c; inside it the observer integrates u_c, as the daemon's
+does. An uncertain motor gain or a delay sits between u_c and the plant, so that is where the
+loop is broken: L(z) = -C(z) P(z), P the plant sampled with a zero-order hold.
+- Gain margins: the factors k on the plant input (k u_c) at which the sampled closed loop stops
+  being stable, the nearest below 1 and above 1 (an unstable plant has both), from the loop's
+  eigenvalues, not read off a plot.
+- Phase margin: 180 deg + the phase of L at each frequency where |L| = 1, the smallest kept.
+- Delay margin: that phase margin divided by its crossover frequency, in seconds and periods.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Optional
+
+import numpy as np
+
+from furuta.linear import C_MATRIX
+from rip_daemon.control.design import Design
+
+
+def _controller(design: Design) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(Ac, By, Cc, Dy) of y -> u_c, with state [eta, z] (z: the integral, when there is one)."""
+    k_a, k_b = design.K[:, :2], design.K[:, 2:]
+    k_y = k_a + k_b @ design.L_d
+    gu = design.Gamma_u
+    a_c = design.Phi - gu @ k_b
+    b_y = design.Gamma_y - gu @ k_y
+    c_c, d_y = -k_b, -k_y
+    if design.K_i:  # z+ = z + T alpha, u_c -= K_i z; the observer sees that u_c too
+        t = design.period_s
+        a_c = np.block([[a_c, -gu * design.K_i], [np.zeros((1, 2)), np.ones((1, 1))]])
+        b_y = np.vstack([b_y, [[t, 0.0]]])
+        c_c = np.hstack([c_c, [[-design.K_i]]])
+    return a_c, b_y, c_c, d_y
+
+
+def closed_loop_matrix(design: Design, gain: float) -> np.ndarray:
+    """The sampled closed loop with the plant getting `gain` times the commanded voltage."""
+    a_c, b_y, c_c, d_y = _controller(design)
+    c = C_MATRIX
+    ad, bd = design.Ad, design.Bd
+    top = np.hstack([ad + gain * bd @ d_y @ c, gain * bd @ c_c])
+    bottom = np.hstack([b_y @ c, a_c])
+    return np.vstack([top, bottom])
+
+
+def _stable(design: Design, gain: float) -> bool:
+    return bool(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(design, gain)))) < 1.0)
+
+
+def _edge(design: Design, inside: float, outside: float) -> float:
+    """Bisect between a stable gain and an unstable one."""
+    for _ in range(60):
+        mid = math.sqrt(inside * outside)
+        if _stable(design, mid):
+            inside = mid
+        else:
+            outside = mid
+    return inside
+
+
+def gain_margins(design: Design, span: float = 1e3) -> tuple[Optional[float], Optional[float]]:
+    """(lower, upper) gain factors where stability ends; None if none within 1/span..span."""
+    grid = np.geomspace(1.0, span, 200)
+    upper = lower = None
+    for k_in, k_out in zip(grid, grid[1:]):
+        if not _stable(design, k_out):
+            upper = _edge(design, k_in, k_out)
+            break
+    for k_in, k_out in zip(1.0 / grid, 1.0 / grid[1:]):
+        if not _stable(design, k_out):
+            lower = _edge(design, k_in, k_out)
+            break
+    return lower, upper
+
+
+def loop_response(design: Design, omegas: np.ndarray) -> np.ndarray:
+    """L(e^{j w T}) at the angular frequencies `omegas` (rad/s)."""
+    a_c, b_y, c_c, d_y = _controller(design)
+    ad, bd, c = design.Ad, design.Bd, C_MATRIX
+    out = np.empty(len(omegas), dtype=complex)
+    for i, w in enumerate(omegas):
+        z = np.exp(1j * w * design.period_s)
+        plant = c @ np.linalg.solve(z * np.eye(4) - ad, bd)                       # 2x1
+        ctrl = c_c @ np.linalg.solve(z * np.eye(a_c.shape[0]) - a_c, b_y) + d_y    # 1x2
+        out[i] = -(ctrl @ plant)[0, 0]
+    return out
+
+
+def margins(design: Design) -> dict[str, Any]:
+    """The nominal loop's margins at the plant input (see the module docstring)."""
+    nyquist = math.pi / design.period_s
+    omegas = np.geomspace(1e-2, nyquist * 0.999, 4000)
+    response = loop_response(design, omegas)
+    mag = np.abs(response)
+    phase_margin = delay = crossover = None
+    for i in np.nonzero(np.diff(np.sign(mag - 1.0)))[0]:
+        f = (1.0 - mag[i]) / (mag[i + 1] - mag[i])   # interpolate the crossing
+        w = omegas[i] + f * (omegas[i + 1] - omegas[i])
+        pm = math.degrees(math.remainder(np.angle(response[i]) + f * math.remainder(
+            np.angle(response[i + 1]) - np.angle(response[i]), 2 * math.pi) + math.pi, 2 * math.pi))
+        if phase_margin is None or abs(pm) < abs(phase_margin):
+            phase_margin, crossover = pm, w
+            delay = math.radians(pm) / w if pm > 0 else 0.0
+    lower, upper = gain_margins(design)
+    return {
+        "gain_margin_lower": lower, "gain_margin_upper": upper,
+        "gain_margin_lower_db": 20 * math.log10(lower) if lower else None,
+        "gain_margin_upper_db": 20 * math.log10(upper) if upper else None,
+        "phase_margin_deg": _float(phase_margin), "crossover_rad_s": _float(crossover),
+        "delay_margin_s": _float(delay),
+        "delay_margin_periods": _float(delay / design.period_s) if delay is not None else None,
+    }
+
+
+def _float(value: Optional[float]) -> Optional[float]:
+    return None if value is None else float(value)

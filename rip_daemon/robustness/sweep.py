@@ -1,0 +1,70 @@
+"""Running the samples: in this process, on a local process pool, or on a Dask cluster.
+
+All three call the same `run_sample` with the same (spec, index) tasks, so the results are
+identical whatever runs them; they come back in index order.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import sys
+import time
+from typing import Any, Callable, Optional
+
+from rip_daemon.robustness.sampling import SweepSpec, run_sample
+
+Progress = Callable[[int, int], None]
+
+
+def run_samples(spec: SweepSpec, samples: int, *, workers: int = 1, dask_address: Optional[str] = None,
+                progress: Optional[Progress] = None) -> list[dict[str, Any]]:
+    """Every sample's result, in index order."""
+    indexes = range(samples)
+    if dask_address is not None:
+        return _on_dask(spec, indexes, dask_address, progress)
+    if workers <= 1:
+        out = []
+        for i in indexes:
+            out.append(run_sample(spec, i))
+            _report(progress, len(out), samples)
+        return out
+    results: dict[int, dict[str, Any]] = {}
+    with concurrent.futures.ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(run_sample, spec, i) for i in indexes]
+        for future in concurrent.futures.as_completed(futures):
+            result = future.result()
+            results[result["index"]] = result
+            _report(progress, len(results), samples)
+    return [results[i] for i in indexes]
+
+
+def _on_dask(spec: SweepSpec, indexes: range, address: str, progress: Optional[Progress]) -> list[dict[str, Any]]:
+    from distributed import Client, as_completed  # the `sweep` extra
+
+    with Client(address, timeout="10s") as client:
+        spec_future = client.scatter(spec, broadcast=True)
+        futures = client.map(run_sample, [spec_future] * len(indexes), list(indexes), pure=False)
+        results: dict[int, dict[str, Any]] = {}
+        for future in as_completed(futures):
+            result = future.result()
+            results[result["index"]] = result
+            _report(progress, len(results), len(indexes))
+    return [results[i] for i in indexes]
+
+
+def stderr_progress() -> Progress:
+    """A line on stderr at every tenth of the samples (and the last), with the time so far."""
+    started = time.perf_counter()
+    step = [0]
+
+    def report(done: int, total: int) -> None:
+        tenth = (10 * done) // total
+        if (tenth > step[0] and total >= 20) or done == total:
+            step[0] = tenth
+            print(f"robustness: {done}/{total} samples, {time.perf_counter() - started:.1f} s", file=sys.stderr)
+    return report
+
+
+def _report(progress: Optional[Progress], done: int, total: int) -> None:
+    if progress is not None:
+        progress(done, total)
