@@ -30,6 +30,7 @@ SHORT = {
     "frozen_encoder": ["benchmarks/frozen_encoder.py", "--hours", "1"],
     "friction_compensation": ["benchmarks/friction_compensation.py"],
     "robustness_speed": ["benchmarks/robustness_speed.py"],
+    "identify_sim": ["benchmarks/identify_sim.py", "--trials", "5"],
 }
 LONG = {
     "run_10min": ["benchmarks/soak.py", "--seconds", "600"],
@@ -174,6 +175,22 @@ def render() -> str:
         lines += ["", f"False trips: {r['false_trips']} in {r['balanced_hours']} h of balancing. Margins: frozen_time / longest hold "
                   f"{f(r['margin_ratio_frozen_time_over_longest_hold'], 2)}x, frozen_residual / largest residual "
                   f"{f(r['margin_ratio_frozen_residual_over_largest'], 2)}x.", ""]
+    rec = load("identify_sim")
+    if rec:
+        r = rec["result"]
+        lines += ["## identify on simulated rigs with the truth hidden (issue 10)", "",
+                  f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+                  f"Each rig 10-30 % off Table 1 in five parameters, {r['coulomb_true']} N m arm Coulomb friction, "
+                  f"{r['deadband_true']} V deadband; the fit starts from Table 1.", "",
+                  "| seed | [A B] error | Coulomb error | deadband error (V) | held-out RMS (mrad) | identified design "
+                  "balances the true rig | x1^2 ratio (identified / true design) | goal met |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for t in r["trials"]:
+            lines.append(f"| {t['seed']} | {100 * t['ab_relative_error']:.2f} % | {100 * t['coulomb_relative_error']:+.1f} % | "
+                         f"{t['deadband_error_v']:+.3f} | {1e3 * t['residual_rms']['held_out']:.2f} | "
+                         f"{'yes' if t['table2_on_true_rig']['identified']['balanced'] else 'no'} | "
+                         f"{t['x1_ratio_on_true_rig']:.3f} | {'yes' if t['meets_goal'] else 'no'} |")
+        lines += ["", "Goal: [A B] within 3 %, Coulomb within 15 %, deadband within 0.1 V, balances, x1^2 within 10 %.", ""]
     rec = load("robustness_speed")
     if rec:
         r = rec["result"]

@@ -64,8 +64,10 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("csv", metavar="RUN.csv")
     pl.add_argument("-o", "--output", metavar="OUT.png")
 
+    from rip_daemon.identify.command import add_parser as add_identify
     from rip_daemon.robustness.command import add_parser as add_robustness
 
+    add_identify(sub, _positive_float)
     add_robustness(sub, _positive_float)
     return p
 
@@ -184,6 +186,10 @@ def _dispatch(args: argparse.Namespace) -> int:
             raise UsageError(f"argument --rate: at most loop.rate_hz ({config.loop.rate_hz:g} Hz), got {args.rate:g}")
         probe(config, duration=args.duration, rate_hz=args.rate)
         return 0
+    if cmd == "identify":
+        from rip_daemon.identify.command import run as run_identify
+
+        return run_identify(args, load_config)
     if cmd == "robustness":
         from rip_daemon.robustness.command import run as run_robustness
 

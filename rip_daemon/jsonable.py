@@ -18,8 +18,8 @@ def plain(value: Any) -> Any:
         return value if type(value) is str else str(value)  # an enum's text, e.g. State.FAULT -> "fault"
     if isinstance(value, int):
         return value
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
+    if isinstance(value, float):  # numpy's float64 is a float too: made a plain one
+        return float(value) if math.isfinite(value) else None
     if isinstance(value, complex):
         return [plain(value.real), plain(value.imag)]
     if isinstance(value, dict):

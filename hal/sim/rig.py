@@ -6,11 +6,11 @@ Every effect is off by default, so the paper's reproduction does not move.
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from typing import Optional
 
 from furuta import FurutaDynamics
+from furuta.actuator import amplifier_output
 from furuta.friction import JointFriction, State, apply_friction
 from hal.errors import DriverConfigError
 from hal.sim.config import AmplifierConfig, FrictionConfig
@@ -26,8 +26,7 @@ class Amplifier:
         cfg = self._config
         if cfg is None:
             return u
-        shrunk = math.copysign(max(abs(u) - cfg.deadband, 0.0), u)
-        return cfg.gain * shrunk + cfg.offset
+        return amplifier_output(u, cfg.deadband, cfg.gain, cfg.offset)
 
 
 class DelayLine:

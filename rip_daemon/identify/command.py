@@ -1,0 +1,139 @@
+"""`rip-daemon identify`: options, running the experiments (or reading recordings), the fit, and
+what it prints and writes."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any, Callable
+
+from rip_daemon.errors import UsageError
+
+RECORD_COLUMNS = ("t", "alpha", "beta", "u")
+
+
+def add_parser(sub: Any, positive_float: Callable[[str], float]) -> None:
+    i = sub.add_parser("identify", help="measure the rig: experiments with the pendulum hanging, then a fit")
+    i.add_argument("--config", required=True, help="the rig's config: its driver runs the experiments; its plant: "
+                   "is the starting guess and gives the pendulum mass, Km and Rm, which are not fitted")
+    i.add_argument("--record", metavar="OUT.csv", help="also write the experiments' recording (t, alpha, beta, u)")
+    i.add_argument("--from", dest="sources", metavar="RUN.csv", nargs="+",
+                   help="fit these recordings instead of running experiments (nothing is driven)")
+    i.add_argument("--voltage", type=positive_float, default=3.0, help="most the experiments may command, V (3)")
+    i.add_argument("--arm-limit", type=positive_float, default=1.0,
+                   help="rad either side of the start; beyond it the experiment stops at once at 0 V (1.0)")
+    i.add_argument("--json", action="store_true", help="print plant, friction, amplifier, confidence, residual_rms")
+    i.add_argument("-o", "--output", metavar="plant.yaml", help="write the plant: block and suggestions as YAML")
+    i.add_argument("--png", metavar="FIT.png", help="draw measured against modelled (needs the `plot` extra)")
+
+
+def run(args: argparse.Namespace, load_config: Callable[[str], Any]) -> int:
+    from rip_daemon.identify.fit import describe, fit
+
+    config = load_config(args.config)
+    if args.sources:
+        recordings = [read_recording(p) for p in args.sources]
+    else:
+        recordings = [record(config, args)]
+    result = fit(recordings, config.plant, config.period_s)
+    out = describe(result)
+    if args.output:
+        Path(args.output).write_text(plant_yaml(out))
+    if args.png:
+        from rip_daemon.identify.plot import draw_fit
+
+        draw_fit(recordings, result, config.period_s, args.png)
+    print(json.dumps(out, indent=2) if args.json else text(out))
+    return 0
+
+
+def record(config: Any, args: argparse.Namespace) -> list[tuple[float, float, float, float]]:
+    """Run the experiments through the configured driver (the sim starts hanging, on its own clock)."""
+    import dataclasses
+
+    from hal import DriverContext, create_driver
+    from rip_daemon.identify.experiment import ExperimentStopped, Plan, run_experiments
+    from rip_daemon.run.clock import MonotonicClock, VirtualClock
+    from rip_daemon.run.session import with_sim_driver
+
+    settings = config.driver.settings
+    realtime = True
+    if config.driver.kind == "sim":
+        settings = dataclasses.replace(with_sim_driver(config, initial_state=(0.0, math.pi, 0.0, 0.0)).driver.settings,
+                                       faults=())
+        realtime = settings.realtime
+    clock = MonotonicClock() if realtime else VirtualClock()
+    limit = min(args.voltage, config.limits.voltage)
+    driver = create_driver(config.driver.kind, settings,
+                           DriverContext(clock=clock.now, voltage_limit=limit, period_s=config.period_s))
+    p = config.plant
+    plan = Plan(voltage=limit, arm_limit=args.arm_limit, resonance_rad_s=math.sqrt(1.5 * p.gravity / p.pendulum_length))
+    try:
+        rows = run_experiments(driver, clock.sleep_until, clock.now, config.period_s, plan,
+                               on_phase=lambda name: print(f"identify: {name}", file=__import__("sys").stderr))
+    except ExperimentStopped as exc:
+        if args.record:
+            write_recording(args.record, exc.rows)
+        raise UsageError(f"identify stopped, motor at 0 V: {exc}") from None
+    if args.record:
+        write_recording(args.record, rows)
+    return rows
+
+
+def write_recording(path: str, rows: list[tuple[float, float, float, float]]) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(RECORD_COLUMNS)
+        w.writerows(rows)
+
+
+def read_recording(path: str) -> list[tuple[float, float, float, float]]:
+    """A recording (or a telemetry CSV: the same four columns among others)."""
+    try:
+        with open(path, newline="") as fh:
+            reader = csv.DictReader(fh)
+            missing = [c for c in RECORD_COLUMNS if c not in (reader.fieldnames or [])]
+            if missing:
+                raise UsageError(f"{path}: not a recording (missing columns {', '.join(missing)})")
+            rows = [tuple(float(r[c]) for c in RECORD_COLUMNS) for r in reader]
+    except OSError as exc:
+        raise UsageError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    except ValueError:
+        raise UsageError(f"{path}: a value is not a number") from None
+    if not all(math.isfinite(v) for row in rows for v in row):
+        raise UsageError(f"{path}: holds NaN or infinite values (a recording with a missing voltage cannot be fitted)")
+    return rows  # type: ignore[return-value]
+
+
+def plant_yaml(out: dict[str, Any]) -> str:
+    """The plant: block and the sim/compensation suggestions, ready to paste."""
+    import yaml
+
+    doc = {"plant": out["plant"],
+           "driver": {"sim": {"friction": out["friction"], "amplifier": out["amplifier"]}},
+           "controller": {"compensation": out["compensation"]}}
+    head = (f"# identified by rip-daemon identify; residual RMS {out['residual_rms']['held_out']:.2g} rad on held-out data\n"
+            f"# given, not fitted: {', '.join(out['given'])}\n")
+    return head + yaml.safe_dump(doc, sort_keys=False)
+
+
+def text(out: dict[str, Any]) -> str:
+    lines = ["identified (95 % interval):"]
+    for name, value in out["plant"].items():
+        if name in out["confidence"]:
+            lo, hi = out["confidence"][name]
+            lines.append(f"  {name:22s} {value:.5g}   [{lo:.5g}, {hi:.5g}]")
+        else:
+            lines.append(f"  {name:22s} {value:.5g}   (given)")
+    for name, value in (("arm_coulomb", out["friction"]["arm_coulomb"]), ("deadband", out["amplifier"]["deadband"])):
+        lo, hi = out["confidence"][name]
+        lines.append(f"  {name:22s} {value:.5g}   [{lo:.5g}, {hi:.5g}]")
+    r = out["residual_rms"]
+    lines.append(f"residual RMS: {1e3 * r['fit']:.2f} mrad fitted, {1e3 * r['held_out']:.2f} mrad held out "
+                 f"({out['segments']['fitted']} + {out['segments']['held_out']} segments)")
+    c = out["compensation"]
+    lines.append(f"suggested controller.compensation: deadband {c['deadband']:.3f} V, coulomb {c['coulomb']:.3f} V")
+    return "\n".join(lines)

@@ -1,0 +1,128 @@
+"""Fitting the model to recordings by simulation error (scipy.optimize.least_squares).
+
+The recordings are cut into segments of 1.5 s; each is replayed from its measured start (angles
+as read, rates from a local quadratic fit, Savitzky-Golay) with the recorded voltages, and the
+simulated angles are compared with the readings tick by tick. The last quarter of the segments is
+held out: the fit never sees it, and its residual is the honest figure. Confidence intervals come
+from the Jacobian at the optimum (residuals treated as independent, which encoder quantisation
+makes optimistic).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+import scipy.optimize
+import scipy.signal
+
+from furuta import FurutaParameters
+from rip_daemon.identify.model import EXTRA, FITTED, NAMES, parameters_from, simulate_segment, theta_from
+
+SEGMENT_S = 1.5
+HELD_OUT = 0.25
+
+
+@dataclass(frozen=True)
+class Segment:
+    x0: tuple[float, float, float, float]
+    volts: np.ndarray
+    measured: np.ndarray  # (n, 2): alpha, beta (unwrapped) after each tick
+
+
+@dataclass(frozen=True)
+class FitResult:
+    plant: FurutaParameters
+    arm_coulomb: float
+    deadband: float
+    confidence: dict[str, tuple[float, float]]  # 95 % intervals
+    residual_rms: dict[str, float]              # rad: "fit", "held_out"
+    segments: tuple[int, int]                   # fitted, held out
+    evaluations: int
+
+
+def segments_of(rows: Sequence[Sequence[float]], period_s: float, skip_s: float = 0.4) -> list[Segment]:
+    """Cut one recording (t, alpha, beta, u rows) into replayable segments."""
+    data = np.asarray(rows, dtype=float)
+    if len(data) < 40:
+        return []
+    alpha, beta, u = data[:, 1], np.unwrap(data[:, 2]), data[:, 3]
+    win = 11
+    rates = [scipy.signal.savgol_filter(x, win, 2, deriv=1, delta=period_s) for x in (alpha, beta)]
+    n = int(round(SEGMENT_S / period_s))
+    out = []
+    start = int(round(skip_s / period_s))
+    while start + n + 1 < len(data) - win:
+        x0 = (float(alpha[start]), float(beta[start]), float(rates[0][start]), float(rates[1][start]))
+        # u[k] is what was written after reading k: it acts from sample k to k+1
+        out.append(Segment(x0, u[start:start + n].copy(), np.column_stack([alpha, beta])[start + 1:start + n + 1]))
+        start += n
+    return out
+
+
+def _residuals(theta: np.ndarray, segments: Sequence[Segment], given: FurutaParameters, period_s: float) -> np.ndarray:
+    plant, coulomb, deadband = parameters_from(theta, given)
+    parts = []
+    for seg in segments:
+        sim = np.asarray(simulate_segment(plant, coulomb, deadband, seg.x0, seg.volts, period_s))
+        parts.append(np.nan_to_num(sim - seg.measured, nan=10.0).ravel())
+    return np.concatenate(parts)
+
+
+def fit(recordings: Sequence[Sequence[Sequence[float]]], given: FurutaParameters, period_s: float,
+        guess_coulomb: float = 0.001, guess_deadband: float = 0.1) -> FitResult:
+    """Fit the free parameters (see rip_daemon.identify.model) starting from `given`."""
+    segments: list[Segment] = []
+    held: list[Segment] = []
+    for rows in recordings:
+        segs = segments_of(rows, period_s)
+        cut = max(1, int(round(len(segs) * (1.0 - HELD_OUT))))
+        segments += segs[:cut]
+        held += segs[cut:]
+    if len(segments) < 2:
+        raise ValueError("the recordings are too short to fit (need at least 3 s of experiment)")
+    theta0 = np.array(theta_from(given, guess_coulomb, guess_deadband))
+    lower = np.concatenate([theta0[:len(FITTED)] - math.log(3.0), [0.0, 0.0]])
+    upper = np.concatenate([theta0[:len(FITTED)] + math.log(3.0), [0.05, 3.0]])
+    res = scipy.optimize.least_squares(_residuals, theta0, bounds=(lower, upper), x_scale="jac",
+                                       diff_step=1e-4, args=(segments, given, period_s), max_nfev=200)
+    plant, coulomb, deadband = parameters_from(res.x, given)
+    dof = max(1, res.fun.size - res.x.size)
+    s2 = 2.0 * res.cost / dof
+    try:
+        cov = s2 * np.linalg.inv(res.jac.T @ res.jac)
+        sigma = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    except np.linalg.LinAlgError:
+        sigma = np.full(res.x.size, np.inf)
+    confidence: dict[str, tuple[float, float]] = {}
+    for i, name in enumerate(NAMES):
+        if name in EXTRA:
+            confidence[name] = (float(max(res.x[i] - 1.96 * sigma[i], 0.0)), float(res.x[i] + 1.96 * sigma[i]))
+        else:
+            confidence[name] = (float(math.exp(res.x[i] - 1.96 * sigma[i])), float(math.exp(res.x[i] + 1.96 * sigma[i])))
+    rms_fit = float(np.sqrt(np.mean(res.fun ** 2)))
+    rms_held = float(np.sqrt(np.mean(_residuals(res.x, held, given, period_s) ** 2))) if held else math.nan
+    return FitResult(plant=plant, arm_coulomb=coulomb, deadband=deadband, confidence=confidence,
+                     residual_rms={"fit": rms_fit, "held_out": rms_held}, segments=(len(segments), len(held)),
+                     evaluations=int(res.nfev))
+
+
+def describe(result: FitResult) -> dict[str, Any]:
+    """The `identify --json` object."""
+    from rip_daemon.jsonable import plain
+
+    p = result.plant
+    kt_over_r = p.torque_constant / p.armature_resistance
+    return plain({
+        "plant": {f: getattr(p, f) for f in p.__dataclass_fields__},
+        "friction": {"arm_coulomb": result.arm_coulomb},
+        "amplifier": {"deadband": result.deadband},
+        "compensation": {"deadband": result.deadband, "coulomb": result.arm_coulomb / kt_over_r},
+        "confidence": {k: list(v) for k, v in result.confidence.items()},
+        "residual_rms": result.residual_rms,
+        "segments": {"fitted": result.segments[0], "held_out": result.segments[1]},
+        "evaluations": result.evaluations,
+        "given": ["pendulum_mass", "back_emf_constant", "armature_resistance", "gravity"],
+    })

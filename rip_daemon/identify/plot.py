@@ -1,0 +1,36 @@
+"""The identification's picture: measured against modelled angles, segment by segment."""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+from rip_daemon.identify.fit import FitResult, segments_of
+from rip_daemon.identify.model import simulate_segment
+
+
+def draw_fit(recordings: Sequence[Any], result: FitResult, period_s: float, path: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    offset = 0.0
+    for rows in recordings:
+        for k, seg in enumerate(segments_of(rows, period_s)):
+            sim = np.asarray(simulate_segment(result.plant, result.arm_coulomb, result.deadband, seg.x0, seg.volts,
+                                              period_s))
+            t = offset + period_s * np.arange(1, len(seg.volts) + 1)
+            for i, ax in enumerate(axes):
+                ax.plot(t, seg.measured[:, i], color="black", lw=1.0, label="measured" if k == 0 and offset == 0 else None)
+                ax.plot(t, sim[:, i], color="tab:orange", lw=1.0, ls="--", label="modelled" if k == 0 and offset == 0 else None)
+            offset = t[-1]
+    axes[0].set_ylabel("alpha (rad)")
+    axes[1].set_ylabel("beta (rad)")
+    axes[1].set_xlabel("time in the fitted segments (s; each replayed from its measured start)")
+    axes[0].legend(loc="upper right")
+    axes[0].set_title(f"identify: residual RMS {1e3 * result.residual_rms['held_out']:.2f} mrad held out")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

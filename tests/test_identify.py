@@ -1,0 +1,122 @@
+"""`identify`: the experiments' safety at the device side, the fit on a rig whose truth it never
+sees, and the command line."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from furuta.linear import linearise
+from hal import DriverContext, create_driver
+from hal.sim.config import AmplifierConfig, FrictionConfig
+from rip_daemon.identify.experiment import ExperimentStopped, Plan, run_experiments
+from rip_daemon.identify.fit import fit
+from rip_daemon.run.clock import VirtualClock
+from rip_daemon.run.session import with_sim_driver
+from tests.conftest import PAPER_SIM
+
+HANGING = (0.0, math.pi, 0.0, 0.0)
+
+
+def sim_driver(config, clock, *, initial_state=HANGING, **sim):
+    settings = dataclasses.replace(with_sim_driver(config, initial_state=initial_state).driver.settings, **sim)
+    return create_driver("sim", settings, DriverContext(clock=clock.now, voltage_limit=3.0, period_s=config.period_s))
+
+
+def hidden_rig(plant):
+    """A rig 10-30 % off Table 1 in five parameters, with dry friction and a deadband."""
+    truth = dataclasses.replace(plant, arm_mass=plant.arm_mass * 0.88, arm_length=plant.arm_length * 1.25,
+                                pendulum_damping=plant.pendulum_damping * 1.19,
+                                torque_constant=plant.torque_constant * 1.23, arm_friction=plant.arm_friction * 0.72)
+    return truth, {"plant": truth, "friction": FrictionConfig(arm_coulomb=0.003), "amplifier": AmplifierConfig(deadband=0.5)}
+
+
+@pytest.fixture(scope="module")
+def identified():
+    from rip_daemon.config import load_config
+
+    config = load_config(PAPER_SIM)
+    truth, rig = hidden_rig(config.plant)
+    clock = VirtualClock()
+    plan = Plan(resonance_rad_s=math.sqrt(1.5 * config.plant.gravity / config.plant.pendulum_length))
+    rows = run_experiments(sim_driver(config, clock, **rig), clock.sleep_until, clock.now, config.period_s, plan)
+    return config, truth, rows, fit([rows], config.plant, config.period_s)  # the guess is Table 1
+
+
+def test_the_fit_recovers_what_the_design_needs(identified):
+    config, truth, rows, result = identified
+    a, b = linearise(truth)
+    a2, b2 = linearise(result.plant)
+    assert np.linalg.norm(np.hstack([a2 - a, b2 - b])) / np.linalg.norm(np.hstack([a, b])) < 0.03
+    assert result.arm_coulomb == pytest.approx(0.003, rel=0.15)
+    assert abs(result.deadband - 0.5) < 0.1
+    assert result.plant.pendulum_mass == config.plant.pendulum_mass  # given, not fitted
+    assert result.residual_rms["held_out"] < 0.005 and result.segments[1] >= 1
+
+
+def test_the_experiments_stay_within_their_bounds(identified):
+    config, _, rows, _ = identified
+    assert max(abs(r[3]) for r in rows) <= 3.0 + 1e-12
+    assert max(abs(r[1] - rows[0][1]) for r in rows) <= 1.0
+    assert rows[-1][3] == 0.0
+
+
+def test_the_arm_limit_stops_at_once_at_0_v(paper_config):
+    clock = VirtualClock()
+    driver = sim_driver(paper_config, clock)
+    with pytest.raises(ExperimentStopped, match="arm passed") as info:
+        run_experiments(driver, clock.sleep_until, clock.now, paper_config.period_s, Plan(arm_limit=0.02))
+    assert driver.applied_voltage == 0.0                  # the simulated motor, after the stop
+    assert max(abs(r[1] - info.value.rows[0][1]) for r in info.value.rows) <= 0.02
+
+
+def test_nothing_is_driven_unless_the_pendulum_hangs_still(paper_config):
+    clock = VirtualClock()
+    driver = sim_driver(paper_config, clock, initial_state=(0.0, 0.05, 0.0, 0.0), held_until=10.0)
+    with pytest.raises(ExperimentStopped, match="must hang") as info:
+        run_experiments(driver, clock.sleep_until, clock.now, paper_config.period_s, Plan())
+    assert all(r[3] == 0.0 for r in info.value.rows) and driver.applied_voltage == 0.0
+
+
+def test_the_cli_refits_a_recording_and_writes_a_plant_block(identified, tmp_path):
+    from rip_daemon.config import config_from_data
+    from rip_daemon.identify.command import write_recording
+    from tests.test_cli_bad_input import run_cli
+
+    _, truth, rows, _ = identified
+    rec = tmp_path / "rec.csv"
+    write_recording(str(rec), rows[:1700])  # the first 8.5 s: enough for the command, quicker to fit
+    out = tmp_path / "plant.yaml"
+    proc = run_cli("identify", "--config", str(PAPER_SIM), "--from", str(rec), "--json", "-o", str(out),
+                   "--png", str(tmp_path / "fit.png"), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    for key in ("plant", "friction", "amplifier", "confidence", "residual_rms"):
+        assert key in summary
+    lo, hi = summary["confidence"]["arm_length"]
+    assert lo <= summary["plant"]["arm_length"] <= hi
+    block = yaml.safe_load(out.read_text())
+    doc = yaml.safe_load(PAPER_SIM.read_text())
+    doc["plant"] = block["plant"]
+    doc["controller"]["compensation"] = block["controller"]["compensation"]
+    cfg = config_from_data(doc)  # ready to paste: the loader takes it as it is
+    assert cfg.plant.arm_length == pytest.approx(truth.arm_length, rel=0.05)
+    assert (tmp_path / "fit.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("content, fragment", [(None, "cannot read"), ("t,alpha\n0,0\n", "missing columns"),
+                                               ("t,alpha,beta,u\n0,0,x,0\n", "not a number")])
+def test_bad_recordings_are_refused_in_one_line(tmp_path, content, fragment):
+    from tests.test_cli_bad_input import run_cli
+
+    path = tmp_path / "rec.csv"
+    if content is not None:
+        path.write_text(content)
+    proc = run_cli("identify", "--config", str(PAPER_SIM), "--from", str(path), cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stdout == "" and fragment in proc.stderr
+    assert len(proc.stderr.splitlines()) == 1 and "Traceback" not in proc.stderr
