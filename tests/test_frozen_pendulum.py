@@ -181,3 +181,17 @@ def test_a_late_tick_restarts_the_fit(paper_config):
         t = k * T + (0.5 * T if k == 30 else 0.0)
         control.observe(k * T, 3.0 * t + 0.5 * a * t * t, 0.02, 0.3)
     assert control.first is not None and control.first.kind is FaultKind.FROZEN_ENCODER
+
+
+def test_the_3x3_solve_agrees_with_numpy():
+    import numpy as np
+
+    from rip_daemon.safety.pendulum_check import _solve3
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        g = rng.normal(size=(3, 3))
+        m = g @ g.T + 1e-3 * np.eye(3)
+        rhs = rng.normal(size=3)
+        np.testing.assert_allclose(_solve3(m.tolist(), rhs.tolist()), np.linalg.solve(m, rhs), rtol=1e-7, atol=1e-9)
+    assert _solve3([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [1.0, 2.0, 3.0]) is None

@@ -71,7 +71,7 @@ class FrozenPendulumCheck:
         self._alphas = (0.0, 0.0)   # the last two arm readings
         # the last two samples of the forced solution and of the three free ones
         self._last: list[tuple[float, float]] = [(0.0, 0.0)] * 4
-        self._gram = [[0.0] * 3 for _ in range(3)]   # sums of free_i * free_j
+        self._gram = [[0.0] * 3 for _ in range(3)]   # sums of free_i * free_j (upper triangle)
         self._cross = [0.0] * 3                      # sums of free_i * forced
 
     def restart(self, alpha: float, beta: float) -> None:
@@ -111,36 +111,44 @@ class FrozenPendulumCheck:
         return 2.0 * e - e_prev + drive + dt * dt * eq.gravity * e + dt * eq.damping * (e - e_prev)
 
     def _accumulate(self, values: tuple[float, float, float, float]) -> float:
-        self._last = [(last[1], v) for last, v in zip(self._last, values)]
-        forced, free = values[0], values[1:]
-        for i in range(3):
-            self._cross[i] += free[i] * forced
-            for j in range(3):
-                self._gram[i][j] += free[i] * free[j]
+        last = self._last
+        self._last = [(last[0][1], values[0]), (last[1][1], values[1]), (last[2][1], values[2]),
+                      (last[3][1], values[3])]
+        forced, f1, f2, f3 = values
+        g, x = self._gram, self._cross  # written out: this runs every balancing tick
+        g0, g1, g2 = g
+        g0[0] += f1 * f1
+        g0[1] += f1 * f2
+        g0[2] += f1 * f3
+        g1[1] += f2 * f2
+        g1[2] += f2 * f3
+        g2[2] += f3 * f3
+        x[0] += f1 * forced
+        x[1] += f2 * forced
+        x[2] += f3 * forced
         self.samples += 1
         if self.samples < 4:
             return 0.0
-        coef = _solve3(self._gram, [-c for c in self._cross])  # forced + sum coef_i free_i ~ 0
+        coef = _solve3(g, [-x[0], -x[1], -x[2]])  # forced + sum coef_i free_i ~ 0 (upper triangle used)
         if coef is None:
             return 0.0
-        return abs(forced + sum(c * f for c, f in zip(coef, free)))
+        return abs(forced + coef[0] * f1 + coef[1] * f2 + coef[2] * f3)
 
 
 def _solve3(m: list[list[float]], rhs: list[float]) -> Optional[list[float]]:
-    """x with m x = rhs for a symmetric positive 3x3 m (Gaussian elimination, partial pivoting);
-    None when m is too close to singular to trust."""
-    a = [row[:] + [r] for row, r in zip(m, rhs)]
-    scale = max(abs(a[i][i]) for i in range(3)) or 1.0
-    for col in range(3):
-        pivot = max(range(col, 3), key=lambda r: abs(a[r][col]))
-        if abs(a[pivot][col]) <= 1e-13 * scale:
-            return None
-        a[col], a[pivot] = a[pivot], a[col]
-        for r in range(col + 1, 3):
-            f = a[r][col] / a[col][col]
-            for c in range(col, 4):
-                a[r][c] -= f * a[col][c]
-    x = [0.0, 0.0, 0.0]
-    for r in (2, 1, 0):
-        x[r] = (a[r][3] - sum(a[r][c] * x[c] for c in range(r + 1, 3))) / a[r][r]
-    return x
+    """x with m x = rhs for a symmetric positive 3x3 m, by Cramer's rule written out (a few dozen
+    multiplications, no allocation beyond the answer); None when m is too close to singular."""
+    (a, b, c), (_, d, e), (_, _, f) = m  # symmetric: only the upper triangle is read
+    co_a = d * f - e * e
+    co_b = c * e - b * f
+    co_c = b * e - c * d
+    det = a * co_a + b * co_b + c * co_c
+    if not det > 1e-13 * (abs(a) * abs(d) * abs(f) or 1.0):
+        return None
+    r0, r1, r2 = rhs
+    co_d = a * f - c * c
+    co_e = b * c - a * e
+    co_f = a * d - b * b
+    return [(co_a * r0 + co_b * r1 + co_c * r2) / det,
+            (co_b * r0 + co_d * r1 + co_e * r2) / det,
+            (co_c * r0 + co_e * r1 + co_f * r2) / det]
