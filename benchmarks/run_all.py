@@ -58,11 +58,15 @@ def run(name: str, args: list[str]) -> None:
 
 
 def _git() -> str:
+    """The commit, with "-dirty" when anything but the benchmark records themselves is changed
+    (a run of several benchmarks writes the earlier ones' JSON before the later ones start)."""
     try:
-        return subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True,
-                              cwd=REPO).stdout.strip()  # "-dirty": measured on uncommitted changes
+        head = subprocess.run(["git", "describe", "--always"], capture_output=True, text=True, cwd=REPO).stdout.strip()
+        changed = subprocess.run(["git", "status", "--porcelain", "--", ".", ":!docs/benchmarks", ":!docs/benchmarks.md"],
+                                 capture_output=True, text=True, cwd=REPO).stdout.strip()
     except OSError:
         return "unknown"
+    return head + ("-dirty" if changed else "")
 
 
 def load(name: str):
