@@ -120,3 +120,37 @@ def test_bad_recordings_are_refused_in_one_line(tmp_path, content, fragment):
     proc = run_cli("identify", "--config", str(PAPER_SIM), "--from", str(path), cwd=tmp_path)
     assert proc.returncode == 2 and proc.stdout == "" and fragment in proc.stderr
     assert len(proc.stderr.splitlines()) == 1 and "Traceback" not in proc.stderr
+
+
+def test_the_experiments_complete_on_the_ideal_rig_within_the_arm_limit(paper_config):
+    """No friction to stop the arm: the pulse pair and the pull must keep it within 1 rad."""
+    clock = VirtualClock()
+    driver = sim_driver(paper_config, clock)
+    arm = []
+
+    rows = run_experiments(driver, lambda t: (clock.sleep_until(t), arm.append(driver.ground_truth()[0])),
+                           clock.now, paper_config.period_s, Plan())
+    assert len(rows) > 3000 and max(abs(a) for a in arm) < 1.0  # the true arm, not the recorded one
+    assert driver.applied_voltage == 0.0
+
+
+@pytest.mark.parametrize("kind, words, driver_failed", [
+    ("nan", "not a number", False), ("frozen_encoder", "arm count has not changed", False),
+    ("read_error", "driver error", True), ("encoder_jump", "jumped", False)])
+def test_a_bad_reading_or_a_driver_error_stops_at_0_v(paper_config, kind, words, driver_failed):
+    from hal.sim.config import FaultConfig
+
+    clock = VirtualClock()
+    driver = sim_driver(paper_config, clock, faults=(FaultConfig(at=6.0, kind=kind),))
+    volts_after = []
+
+    def sleep(t):
+        clock.sleep_until(t)
+        if t > 6.0:
+            volts_after.append(driver.applied_voltage)
+
+    with pytest.raises(ExperimentStopped, match=words) as info:
+        run_experiments(driver, sleep, clock.now, paper_config.period_s, Plan(frozen_voltage=0.3))
+    assert info.value.driver_failed is driver_failed and info.value.confirmed_off
+    assert driver.applied_voltage == 0.0          # the simulated motor, after the stop
+    assert len(volts_after) < 0.6 / paper_config.period_s  # stopped within 0.6 s of the fault

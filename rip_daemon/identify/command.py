@@ -7,12 +7,18 @@ import argparse
 import csv
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Any, Callable
 
-from rip_daemon.errors import UsageError
+from hal.errors import DriverIOError
+from rip_daemon.errors import EXIT_FAULT, UsageError
 
 RECORD_COLUMNS = ("t", "alpha", "beta", "u")
+
+
+class IdentifyStopped(RuntimeError):
+    """An experiment stopped on a safety limit after it had driven the motor (exit 4)."""
 
 
 def add_parser(sub: Any, positive_float: Callable[[str], float]) -> None:
@@ -34,11 +40,23 @@ def run(args: argparse.Namespace, load_config: Callable[[str], Any]) -> int:
     from rip_daemon.identify.fit import describe, fit
 
     config = load_config(args.config)
+    if args.png:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise UsageError("--png needs matplotlib: pip install 'rip-daemon[plot]'") from None
     if args.sources:
         recordings = [read_recording(p) for p in args.sources]
     else:
-        recordings = [record(config, args)]
-    result = fit(recordings, config.plant, config.period_s)
+        try:
+            recordings = [record(config, args)]
+        except IdentifyStopped as exc:
+            print(f"rip-daemon: {exc}", file=sys.stderr)
+            return EXIT_FAULT
+    try:
+        result = fit(recordings, config.plant, config.period_s)
+    except ValueError as exc:
+        raise UsageError(f"identify: {exc}") from None
     out = describe(result)
     if args.output:
         Path(args.output).write_text(plant_yaml(out))
@@ -69,15 +87,23 @@ def record(config: Any, args: argparse.Namespace) -> list[tuple[float, float, fl
     limit = min(args.voltage, config.limits.voltage)
     driver = create_driver(config.driver.kind, settings,
                            DriverContext(clock=clock.now, voltage_limit=limit, period_s=config.period_s))
-    p = config.plant
-    plan = Plan(voltage=limit, arm_limit=args.arm_limit, resonance_rad_s=math.sqrt(1.5 * p.gravity / p.pendulum_length))
+    p, lim = config.plant, config.limits
+    plan = Plan(voltage=limit, arm_limit=args.arm_limit, arm_angle=lim.arm_angle, max_jump=lim.max_jump,
+                frozen_voltage=lim.frozen_voltage, frozen_time=lim.frozen_time,
+                resonance_rad_s=math.sqrt(1.5 * p.gravity / p.pendulum_length))
     try:
         rows = run_experiments(driver, clock.sleep_until, clock.now, config.period_s, plan,
-                               on_phase=lambda name: print(f"identify: {name}", file=__import__("sys").stderr))
+                               on_phase=lambda name: print(f"identify: {name}", file=sys.stderr))
     except ExperimentStopped as exc:
         if args.record:
             write_recording(args.record, exc.rows)
-        raise UsageError(f"identify stopped, motor at 0 V: {exc}") from None
+        motor = ("the motor is at 0 V" if exc.confirmed_off
+                 else "the device did not confirm 0 V: the motor may still be energised")
+        if exc.driver_failed or not exc.confirmed_off:
+            raise DriverIOError(f"identify stopped: {exc}; {motor}") from None
+        if not exc.rows or all(r[3] == 0.0 for r in exc.rows):
+            raise UsageError(f"identify: {exc}; nothing was driven") from None
+        raise IdentifyStopped(f"identify stopped: {exc}; {motor}") from None
     if args.record:
         write_recording(args.record, rows)
     return rows
@@ -115,13 +141,15 @@ def plant_yaml(out: dict[str, Any]) -> str:
     doc = {"plant": out["plant"],
            "driver": {"sim": {"friction": out["friction"], "amplifier": out["amplifier"]}},
            "controller": {"compensation": out["compensation"]}}
-    head = (f"# identified by rip-daemon identify; residual RMS {out['residual_rms']['held_out']:.2g} rad on held-out data\n"
+    held = out["residual_rms"]["held_out"]
+    held_text = f"{held:.2g} rad on held-out data" if held is not None else "no held-out data (record longer)"
+    head = (f"# identified by rip-daemon identify; residual RMS {held_text}\n"
             f"# given, not fitted: {', '.join(out['given'])}\n")
     return head + yaml.safe_dump(doc, sort_keys=False)
 
 
 def text(out: dict[str, Any]) -> str:
-    lines = ["identified (95 % interval):"]
+    lines = ["identified (local 95 % intervals from the Jacobian: optimistic, see docs/identification.md):"]
     for name, value in out["plant"].items():
         if name in out["confidence"]:
             lo, hi = out["confidence"][name]
@@ -132,7 +160,8 @@ def text(out: dict[str, Any]) -> str:
         lo, hi = out["confidence"][name]
         lines.append(f"  {name:22s} {value:.5g}   [{lo:.5g}, {hi:.5g}]")
     r = out["residual_rms"]
-    lines.append(f"residual RMS: {1e3 * r['fit']:.2f} mrad fitted, {1e3 * r['held_out']:.2f} mrad held out "
+    held = f"{1e3 * r['held_out']:.2f} mrad held out" if r["held_out"] is not None else "nothing held out (record longer)"
+    lines.append(f"residual RMS: {1e3 * r['fit']:.2f} mrad fitted, {held} "
                  f"({out['segments']['fitted']} + {out['segments']['held_out']} segments)")
     c = out["compensation"]
     lines.append(f"suggested controller.compensation: deadband {c['deadband']:.3f} V, coulomb {c['coulomb']:.3f} V")

@@ -30,7 +30,8 @@ def draw_fit(recordings: Sequence[Any], result: FitResult, period_s: float, path
     axes[1].set_ylabel("beta (rad)")
     axes[1].set_xlabel("time in the fitted segments (s; each replayed from its measured start)")
     axes[0].legend(loc="upper right")
-    axes[0].set_title(f"identify: residual RMS {1e3 * result.residual_rms['held_out']:.2f} mrad held out")
+    held = result.residual_rms["held_out"]
+    axes[0].set_title(f"identify: residual RMS {1e3 * held:.2f} mrad held out" if held == held else "identify")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
