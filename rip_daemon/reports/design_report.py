@@ -24,6 +24,7 @@ def design_dict(d: Design) -> dict[str, Any]:
         "closed_loop_poles": _poles(d.closed_loop_poles),
         "controllable": d.controllable, "observable": d.observable,
         "K_source": d.K_source, "L_source": d.L_source,
+        "K_i": d.K_i,  # u -= K_i * integral of (alpha - r); 0 without controller.integral
         "observer_matrices": {"A_hat": plain(d.A_hat), "B_hat": plain(d.B_hat), "F_hat": plain(d.F_hat)},
         "discrete": {
             "period_s": d.period_s,
@@ -51,10 +52,11 @@ def design_text(d: Design) -> str:
     lines = [
         f"A = {row(d.A[2])} (row 3), {row(d.A[3])} (row 4)",
         f"B = {row(d.B)}",
-        f"K = {row(d.K)}   ({'LQR' if d.K_source == 'lqr' else 'given'})",
+        f"K = {row(d.K)}   ({'LQR' if d.K_source == 'lqr' else 'given'})"
+        + (f", K_i = {d.K_i:.4f} on the integral of (alpha - r)" if d.K_i else ""),
         f"L = {row(d.L[0])}, {row(d.L[1])}   ({'pole placement' if d.L_source == 'poles' else 'given'})",
         f"observer poles = {poles(d.observer_poles)}",
-        f"closed-loop poles (continuous) = {poles(d.closed_loop_poles)}",
+        f"closed-loop poles (continuous{', without the integrator' if d.K_i else ''}) = {poles(d.closed_loop_poles)}",
         f"controllable = {d.controllable}, observable = {d.observable}",
         f"discrete observer ({d.discretisation}, T = {d.period_s:g} s): eta+ = Phi eta + Gamma_y y + Gamma_u u, "
         f"x_b = eta + L_d y",

@@ -8,7 +8,8 @@ loop is broken: L(z) = -C(z) P(z), P the plant sampled with a zero-order hold.
   being stable, the nearest below 1 and above 1 (an unstable plant has both), from the loop's
   eigenvalues, not read off a plot.
 - Phase margin: 180 deg + the phase of L at each frequency where |L| = 1, the smallest kept.
-- Delay margin: that phase margin divided by its crossover frequency, in seconds and periods.
+- Delay margin: the smallest phase margin / crossover frequency over all crossovers, in seconds
+  and periods.
 """
 
 from __future__ import annotations
@@ -105,7 +106,8 @@ def margins(design: Design) -> dict[str, Any]:
             np.angle(response[i + 1]) - np.angle(response[i]), 2 * math.pi) + math.pi, 2 * math.pi))
         if phase_margin is None or abs(pm) < abs(phase_margin):
             phase_margin, crossover = pm, w
-            delay = math.radians(pm) / w if pm > 0 else 0.0
+        this_delay = math.radians(pm) / w if pm > 0 else 0.0  # the smallest over all crossovers
+        delay = this_delay if delay is None else min(delay, this_delay)
     lower, upper = gain_margins(design)
     return {
         "gain_margin_lower": lower, "gain_margin_upper": upper,

@@ -11,7 +11,8 @@ from rip_daemon.robustness.sampling import VARIED, percentiles, score
 
 def influence(samples: list[dict[str, Any]]) -> list[tuple[str, float]]:
     """Parameters ranked by |rank correlation| of their deviation with how bad the run was."""
-    ranks = _ranks([float(score(s)[0]) * 1e12 + min(score(s)[1], 1e12) for s in samples])
+    scores = [score(s) for s in samples]
+    ranks = _ranks([failed * 1e12 + min(x1, 1e12) for failed, x1 in scores])
     out = []
     for name in VARIED:
         dev = _ranks([s["deviation"][name] for s in samples])
@@ -45,7 +46,7 @@ def summary_text(s: dict[str, Any]) -> str:
     m = s["margins"]
     lines = [f"{s['balanced']} of {s['samples']} samples balanced ({100 * s['balanced_fraction']:.1f} %), "
              f"parameters within +/-{100 * s['spread']:g} %, {s['duration_s']:g} s each, "
-             f"{s['wall_s']:.1f} s on {s['workers']} worker(s) ({s['runner']})"]
+             f"{s['wall_s']:.1f} s " + (f"on {s['workers']} worker(s) ({s['runner']})" if s["workers"] else f"on {s['runner']}")]
     x1 = s["integrals"]["x1_sq"]
     if x1:
         lines.append(f"(alpha-r)^2 integral: median {x1['p50']:.4g}, 95th percentile {x1['p95']:.4g}, max {x1['max']:.4g}")

@@ -11,6 +11,7 @@ import sys
 import time
 from typing import Any, Callable, Optional
 
+from rip_daemon.errors import UsageError
 from rip_daemon.robustness.sampling import SweepSpec, run_sample
 
 Progress = Callable[[int, int], None]
@@ -41,7 +42,11 @@ def run_samples(spec: SweepSpec, samples: int, *, workers: int = 1, dask_address
 def _on_dask(spec: SweepSpec, indexes: range, address: str, progress: Optional[Progress]) -> list[dict[str, Any]]:
     from distributed import Client, as_completed  # the `sweep` extra
 
-    with Client(address, timeout="10s") as client:
+    try:
+        client = Client(address, timeout="10s")
+    except (OSError, ValueError, TimeoutError) as exc:
+        raise UsageError(f"--dask {address}: cannot reach a Dask scheduler there ({exc})") from None
+    with client:
         spec_future = client.scatter(spec, broadcast=True)
         futures = client.map(run_sample, [spec_future] * len(indexes), list(indexes), pure=False)
         results: dict[int, dict[str, Any]] = {}
