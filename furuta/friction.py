@@ -43,9 +43,11 @@ def apply_friction(x: State, x_start: State, mass: tuple[float, float, float], f
     """The state after this step's friction impulse, and which joints are now stuck.
 
     x: after the smooth step; x_start: before it; mass: (J11, J12, J22) at x; stuck_before: the
-    joints stuck at the start of the step (their bound is the stiction one); pendulum_locked: a hand
-    holds the pendulum (only the arm's friction acts, on the arm's inertia alone).
+    joints stuck after the previous step; a joint counts as at rest (its bound is the stiction one)
+    if it was stuck or started this step at exactly zero velocity; pendulum_locked: a hand holds
+    the pendulum (only the arm's friction acts, on the arm's inertia alone).
     """
+    stuck_before = (stuck_before[0] or x_start[2] == 0.0, stuck_before[1] or x_start[3] == 0.0)
     arm_bound = (friction.arm_stiction if stuck_before[0] else friction.arm_coulomb) * h
     pend_bound = 0.0 if pendulum_locked else friction.pendulum_coulomb * h
     j11, j12, j22 = mass

@@ -133,3 +133,25 @@ def test_integral_action_removes_a_constant_offset(paper_config):
     k1 = abs(design_from_config(paper_config).K.ravel()[0])
     assert settle(offset, 12.0) > 0.5 * 0.3 / k1
     assert settle(with_controller(offset, integral=IntegralConfig(10.0)), 12.0) < 0.02
+
+
+def test_the_controller_keys_load_from_yaml_and_bad_ones_are_named():
+    from rip_daemon.config import config_from_data
+    from tests.test_config_errors import base, config_error
+
+    doc = base()
+    doc["controller"]["integral"] = {"weight": 10}
+    doc["controller"]["compensation"] = {"deadband": 0.65, "coulomb": 0.6}
+    cfg = config_from_data(doc)
+    assert cfg.controller.integral == IntegralConfig(10.0)
+    assert cfg.controller.compensation == CompensationConfig(deadband=0.65, coulomb=0.6, band=0.02)
+    for key, value, path, words in [
+        ("integral", {"weight": 0}, "controller.integral.weight", "positive"),
+        ("integral", {}, "controller.integral.weight", "missing"),
+        ("compensation", {"coulomb": -0.1}, "controller.compensation.coulomb", "negative"),
+        ("compensation", {"band": 0}, "controller.compensation.band", "positive"),
+        ("compensation", {"deadzone": 0.5}, "controller.compensation.deadzone", "unknown key"),
+    ]:
+        bad = base()
+        bad["controller"][key] = value
+        config_error(bad, path, words)

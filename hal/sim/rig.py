@@ -57,9 +57,8 @@ class FrictionStage:
 
     def after_substep(self, x_start: State, x: State, h: float, pendulum_held: bool) -> State:
         """x after this substep's friction impulse (x_start: the state the substep began from)."""
-        at_rest = (self._stuck[0] or x_start[2] == 0.0, self._stuck[1] or x_start[3] == 0.0)  # stiction holds
         x, self._stuck = apply_friction(x, x_start, self._mass_model.mass_matrix(x[1]), self.friction,
-                                        at_rest, h, pendulum_locked=pendulum_held)
+                                        self._stuck, h, pendulum_locked=pendulum_held)
         return x
 
 

@@ -50,8 +50,7 @@ def simulate_segment(plant: FurutaParameters, coulomb: float, deadband: float, x
             start = x
             x = rk4_step(f, x, motor, motor, motor, h)
             if coulomb > 0.0:
-                rest = (stuck[0] or start[2] == 0.0, stuck[1])
-                x, stuck = apply_friction(x, start, dyn.mass_matrix(x[1]), friction, rest, h)
+                x, stuck = apply_friction(x, start, dyn.mass_matrix(x[1]), friction, stuck, h)
             if not all(math.isfinite(v) for v in x):
                 return out + [(math.nan, math.nan)] * (len(volts) - len(out))
         out.append((x[0], x[1]))
