@@ -154,3 +154,20 @@ def test_a_bad_reading_or_a_driver_error_stops_at_0_v(paper_config, kind, words,
     assert info.value.driver_failed is driver_failed and info.value.confirmed_off
     assert driver.applied_voltage == 0.0          # the simulated motor, after the stop
     assert len(volts_after) < 0.6 / paper_config.period_s  # stopped within 0.6 s of the fault
+
+
+def test_no_segment_crosses_a_late_sample(identified):
+    from rip_daemon.identify.fit import segments_of
+
+    config, _, rows, _ = identified
+    regular = segments_of(rows, config.period_s)
+    late = [list(r) for r in rows]
+    for r in late[1000:]:
+        r[0] += 0.5 * config.period_s  # one tick half a period late: every later time moves on
+    broken = segments_of(late, config.period_s)
+    n = len(regular[0].volts)
+    def crosses(seg) -> bool:  # the late step lies between rows 999 and 1000; the rates reach 5 rows out
+        return seg.start - 5 <= 999 and seg.start + n + 1 + 5 >= 1000
+
+    assert any(crosses(s) for s in regular) and not any(crosses(s) for s in broken)
+    assert [s.start for s in broken if s.start + n < 994] == [s.start for s in regular if s.start + n < 994]

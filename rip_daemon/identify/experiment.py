@@ -102,7 +102,8 @@ class _Guard:
 
 def run_experiments(driver: Driver, sleep_until: Callable[[float], None], now: Callable[[], float],
                     period_s: float, plan: Plan, on_phase: Optional[Callable[[str], None]] = None) -> list[Row]:
-    """Open the driver, run the phases, close at 0 V; the recorded rows (t: the tick's time)."""
+    """Open the driver, run the phases, close at 0 V; the recorded rows (t: when each reading was
+    taken, so the fit can tell late ticks)."""
     rows: list[Row] = []
     guard = _Guard(plan, period_s)
     with driver:
@@ -129,7 +130,7 @@ def run_experiments(driver: Driver, sleep_until: Callable[[float], None], now: C
                 applied = driver.write(max(-plan.voltage, min(plan.voltage, u)))
             except HalError as exc:
                 raise stop(f"driver error: {exc}", driver_failed=True) from None
-            rows.append((k * period_s, alpha, beta, applied))
+            rows.append((now() - t0, alpha, beta, applied))  # when the reading was really taken
             last_u = applied if math.isfinite(applied) else u
             k += 1
             return alpha, beta

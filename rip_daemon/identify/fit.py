@@ -1,7 +1,8 @@
 """Fitting the model to recordings by simulation error (scipy.optimize.least_squares).
 
-The recordings are cut into segments of 1.5 s; each is replayed from its measured start (angles
-as read, rates from a local quadratic fit, Savitzky-Golay) with the recorded voltages, and the
+The recordings are cut into segments of 1.5 s that no late or missing sample crosses (the rows'
+times say when each reading was taken); each is replayed from its measured start (angles as
+read, rates from a local quadratic fit, Savitzky-Golay) with the recorded voltages, and the
 simulated angles are compared with the readings tick by tick. The last quarter of the segments is
 held out: the fit never sees it, and its residual is the honest figure. Confidence intervals come
 from the Jacobian at the optimum (residuals treated as independent, which encoder quantisation
@@ -27,6 +28,7 @@ HELD_OUT = 0.25
 
 @dataclass(frozen=True)
 class Segment:
+    start: int            # the recording's row the segment starts at
     x0: tuple[float, float, float, float]
     volts: np.ndarray
     measured: np.ndarray  # (n, 2): alpha, beta (unwrapped) after each tick
@@ -52,12 +54,20 @@ def segments_of(rows: Sequence[Sequence[float]], period_s: float, skip_s: float 
     win = 11
     rates = [scipy.signal.savgol_filter(x, win, 2, deriv=1, delta=period_s) for x in (alpha, beta)]
     n = int(round(SEGMENT_S / period_s))
+    # a sample more than a tenth of a period off its place breaks the replay: no segment crosses it
+    irregular = np.abs(np.diff(data[:, 0]) - period_s) > 0.1 * period_s
+    bad_until = np.concatenate([[0], np.cumsum(irregular)])  # irregular steps up to each sample
     out = []
     start = int(round(skip_s / period_s))
     while start + n + 1 < len(data) - win:
+        stop = start + n + 1
+        reach = win // 2 + 1  # the rate filter's half width
+        if bad_until[min(stop + reach, len(data) - 1)] - bad_until[max(start - reach, 0)]:
+            start += 1  # step past the gap (and the rate filter's reach) one sample at a time
+            continue
         x0 = (float(alpha[start]), float(beta[start]), float(rates[0][start]), float(rates[1][start]))
         # u[k] is what was written after reading k: it acts from sample k to k+1
-        out.append(Segment(x0, u[start:start + n].copy(), np.column_stack([alpha, beta])[start + 1:start + n + 1]))
+        out.append(Segment(start, x0, u[start:start + n].copy(), np.column_stack([alpha, beta])[start + 1:stop]))
         start += n
     return out
 
