@@ -100,6 +100,10 @@ def main() -> None:
         "compensation, 75 % of the friction": case(base, rig=True, compensation=dataclasses.replace(
             exact, coulomb=0.75 * COULOMB_V)),
         "compensation, band 0.1 rad/s": case(base, rig=True, compensation=dataclasses.replace(exact, band=0.1)),
+        # the best of a small sweep (coulomb 0.55-0.65 V, deadband 0.6-0.7 V, band 0.005-0.04 rad/s):
+        # both feedforwards about 8 % above the rig's true values
+        "compensation 8 % over (0.65 V, deadband 0.70 V)": case(base, rig=True, compensation=CompensationConfig(
+            deadband=0.70, coulomb=0.65)),
         "integral 10 + compensation": case(base, rig=True, integral=10.0, compensation=exact),
         "integral 1 + compensation": case(base, rig=True, integral=1.0, compensation=exact),
     }
