@@ -28,21 +28,25 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     d = sub.add_parser("design", help="print the linear model, K, L, poles and the discrete matrices")
-    d.add_argument("--config", required=True)
-    d.add_argument("--json", action="store_true")
+    d.add_argument("--config", required=True, help="the YAML config (plant:, controller:, loop.rate_hz)")
+    d.add_argument("--json", action="store_true", help="print one JSON object instead of text")
 
     s = sub.add_parser("simulate", help="run the controller on the simulated plant, virtual clock")
-    s.add_argument("--config", required=True)
-    s.add_argument("--duration", type=_positive_float)
+    s.add_argument("--config", required=True, help="the YAML config; its driver is replaced by the sim")
+    s.add_argument("--duration", type=_positive_float,
+                   help="seconds of simulated time (default: the last reference step + 10 s)")
     s.add_argument("--plant", choices=("nonlinear", "linear"), help="default: driver.sim.dynamics (nonlinear)")
-    s.add_argument("--initial-state", type=_four_numbers, metavar="A,B,AD,BD")
-    s.add_argument("--telemetry", metavar="OUT.csv")
-    s.add_argument("--json", action="store_true")
+    s.add_argument("--initial-state", type=_four_numbers, metavar="A,B,AD,BD",
+                   help="alpha, beta (rad), alpha_dot, beta_dot (rad/s) at t = 0 (default: driver.sim.initial_state)")
+    s.add_argument("--telemetry", metavar="OUT.csv", help="also write every tick to this CSV (its folder must exist)")
+    s.add_argument("--json", action="store_true", help="print the summary as one JSON object")
 
     st = sub.add_parser("start", help="run the daemon in the foreground (systemd runs this)")
-    st.add_argument("--config", required=True)
-    st.add_argument("--duration", type=_positive_float)
-    st.add_argument("--socket")
+    st.add_argument("--config", required=True, help="the YAML config of the rig")
+    st.add_argument("--duration", type=_positive_float,
+                    help="stop after this many seconds (default: run until stop or a signal; required on "
+                         "the lockstep sim)")
+    st.add_argument("--socket", help="the control socket to serve (default: control.socket of the config)")
 
     for name, text in (("stop", "ask the running daemon to stop (0 V)"), ("status", "print the daemon's state")):
         c = sub.add_parser(name, help=text)
@@ -50,19 +54,19 @@ def _parser() -> argparse.ArgumentParser:
         where.add_argument("--socket", help=f"the daemon's control socket (default {DEFAULT_SOCKET})")
         where.add_argument("--config", help="use this config file's control.socket")
         if name == "status":
-            c.add_argument("--json", action="store_true")
+            c.add_argument("--json", action="store_true", help="print the status as one JSON object")
 
     so = sub.add_parser("safe-off", help="open the configured driver, write 0 V, close")
-    so.add_argument("--config", required=True)
+    so.add_argument("--config", required=True, help="the YAML config whose driver to zero")
 
     pr = sub.add_parser("probe", help="print live angles at a few Hz with 0 V, to check signs by hand")
-    pr.add_argument("--config", required=True)
-    pr.add_argument("--duration", type=_positive_float)
-    pr.add_argument("--rate", type=_positive_float, default=5.0, help="lines a second, at most loop.rate_hz")
+    pr.add_argument("--config", required=True, help="the YAML config whose driver to read")
+    pr.add_argument("--duration", type=_positive_float, help="seconds to print for (default: until Ctrl-C)")
+    pr.add_argument("--rate", type=_positive_float, default=5.0, help="lines a second, at most loop.rate_hz (default 5)")
 
     pl = sub.add_parser("plot", help="draw a run's telemetry CSV to PNG")
-    pl.add_argument("csv", metavar="RUN.csv")
-    pl.add_argument("-o", "--output", metavar="OUT.png")
+    pl.add_argument("csv", metavar="RUN.csv", help="a telemetry CSV written by start or simulate --telemetry")
+    pl.add_argument("-o", "--output", metavar="OUT.png", help="the PNG to write (default: RUN.png beside the CSV)")
 
     from rip_daemon.identify.command import add_parser as add_identify
     from rip_daemon.robustness.command import add_parser as add_robustness

@@ -49,3 +49,19 @@ def test_probe_prints_angles_at_zero_volts(tmp_path):
     lines = [l for l in proc.stdout.splitlines() if l.startswith("alpha")]
     assert len(lines) >= 5
     assert "+0.50" in lines[0]  # the arm where the config put it, the pendulum near hanging (pi)
+
+
+def test_every_option_of_every_subcommand_has_a_help_text():
+    """`rip-daemon X --help` explains every option (issue 12: help with units and defaults)."""
+    import argparse
+
+    from rip_daemon.cli import _parser
+
+    parser = _parser()
+    subparsers = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    missing = [f"{name} {'/'.join(action.option_strings) or action.dest}"
+               for name, sub in subparsers.choices.items() for action in sub._actions
+               if not isinstance(action, argparse._HelpAction) and not action.help]
+    assert missing == []
+    assert {"design", "simulate", "start", "stop", "status", "safe-off", "probe", "plot", "identify",
+            "robustness"} <= set(subparsers.choices)
