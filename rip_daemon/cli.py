@@ -239,10 +239,7 @@ def _talk(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(status, indent=2))
     else:
-        t = status["timing"]
-        print(f"state {status['state']}  t {status['t']:.2f} s  alpha {status['alpha']}  beta {status['beta']}  "
-              f"u {status['u']:.2f} V  r {status['r']:.3f}")
-        print(f"fault: {status['fault'] or 'none'}")
-        print(f"ticks {t['ticks']}  overruns {t['overruns']}  latency p50/p99/max "
-              f"{t['latency_us_p50']:.0f}/{t['latency_us_p99']:.0f}/{t['latency_us_max']:.0f} us")
+        from rip_daemon.reports.status_text import status_text
+
+        print(status_text(status))
     return 0

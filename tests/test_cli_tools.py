@@ -65,3 +65,18 @@ def test_every_option_of_every_subcommand_has_a_help_text():
     assert missing == []
     assert {"design", "simulate", "start", "stop", "status", "safe-off", "probe", "plot", "identify",
             "robustness"} <= set(subparsers.choices)
+
+
+def test_status_text_is_rounded_with_units_and_survives_nulls():
+    from rip_daemon.reports.status_text import status_text
+
+    timing = {"ticks": 1200, "overruns": 0, "latency_us_p50": 41.37, "latency_us_p99": 88.9, "latency_us_max": 140.2}
+    text = status_text({"state": "balancing", "t": 6.0049, "alpha": 0.785398163, "beta": -0.0030679615,
+                        "r": 0.785398163, "u": 0.41234, "fault": None, "fault_latched": False, "timing": timing})
+    assert "alpha +0.785 rad (+45.0 deg)" in text and "beta -0.003 rad (-0.2 deg)" in text
+    assert "u +0.41 V" in text and "t 6.00 s" in text and "41 us / 89 us / 140 us" in text
+    latched = status_text({"state": "fault", "t": 1.0, "alpha": None, "beta": None, "r": 0.0, "u": None,
+                           "fault": "driver error: gone", "fault_latched": True,
+                           "timing": dict(timing, latency_us_p50=None)})
+    assert "alpha unknown" in latched and "u unknown (not confirmed by the device)" in latched
+    assert "(latched: stop to clear)" in latched and "p50/p99/max unknown" in latched
