@@ -171,3 +171,14 @@ def test_no_segment_crosses_a_late_sample(identified):
 
     assert any(crosses(s) for s in regular) and not any(crosses(s) for s in broken)
     assert [s.start for s in broken if s.start + n < 994] == [s.start for s in regular if s.start + n < 994]
+
+
+def test_a_balancing_recording_or_a_missing_folder_is_refused_before_any_work(tmp_path):
+    from tests.test_cli_bad_input import run_cli
+
+    upright = tmp_path / "balancing.csv"
+    upright.write_text("t,alpha,beta,u\n" + "".join(f"{0.005 * k},0,0.01,0.1\n" for k in range(400)))
+    proc = run_cli("identify", "--config", str(PAPER_SIM), "--from", str(upright), cwd=tmp_path)
+    assert proc.returncode == 2 and "not hanging" in proc.stderr and len(proc.stderr.splitlines()) == 1
+    proc = run_cli("identify", "--config", str(PAPER_SIM), "-o", str(tmp_path / "no" / "p.yaml"), cwd=tmp_path)
+    assert proc.returncode == 2 and "folder does not exist" in proc.stderr and "identify:" not in proc.stderr

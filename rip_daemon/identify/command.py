@@ -40,6 +40,9 @@ def run(args: argparse.Namespace, load_config: Callable[[str], Any]) -> int:
     from rip_daemon.identify.fit import describe, fit
 
     config = load_config(args.config)
+    for option, path in (("-o", args.output), ("--png", args.png), ("--record", args.record)):
+        if path and not Path(path).resolve().parent.is_dir():
+            raise UsageError(f"{option} {path}: its folder does not exist")
     if args.png:
         try:
             import matplotlib  # noqa: F401
@@ -131,6 +134,10 @@ def read_recording(path: str) -> list[tuple[float, float, float, float]]:
         raise UsageError(f"{path}: a value is not a number") from None
     if not all(math.isfinite(v) for row in rows for v in row):
         raise UsageError(f"{path}: holds NaN or infinite values (a recording with a missing voltage cannot be fitted)")
+    off = sorted(abs(math.remainder(r[2] - math.pi, 2 * math.pi)) for r in rows)
+    if off and off[len(off) // 2] > 0.5:
+        raise UsageError(f"{path}: the pendulum was not hanging (median {off[len(off) // 2]:.2f} rad from it); "
+                         "fit recordings of identify's experiments, not of balancing")
     return rows  # type: ignore[return-value]
 
 

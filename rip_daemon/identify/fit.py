@@ -99,6 +99,8 @@ def fit(recordings: Sequence[Sequence[Sequence[float]]], given: FurutaParameters
     res = scipy.optimize.least_squares(_residuals, theta0, bounds=(lower, upper), x_scale="jac",
                                        diff_step=1e-4, args=(segments, given, period_s), max_nfev=200)
     plant, coulomb, deadband = parameters_from(res.x, given)
+    coulomb = coulomb if coulomb > 1e-7 else 0.0      # below what any rig has: report none
+    deadband = deadband if deadband > 1e-4 else 0.0
     dof = max(1, res.fun.size - res.x.size)
     s2 = 2.0 * res.cost / dof
     try:

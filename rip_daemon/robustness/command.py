@@ -35,6 +35,11 @@ def run(args: argparse.Namespace, load_config: Callable[[str], Any]) -> int:
     from rip_daemon.run.session import design_from_config
 
     config = load_config(args.config)
+    if args.output:
+        from pathlib import Path
+
+        if not Path(args.output).resolve().parent.is_dir():
+            raise UsageError(f"-o {args.output}: its folder does not exist")
     design = design_from_config(config)  # a bad design is refused before any sample runs
     if args.dask is not None:
         try:
