@@ -19,8 +19,10 @@ QUICKSTART = REPO / "config" / "quickstart.yaml"
 
 def write_config(tmp_path: Path, *, realtime: bool = True, faults: Optional[list] = None,
                  steps: Optional[list] = None, extra_sim: Optional[dict] = None,
-                 driver: Optional[dict] = None) -> Path:
+                 driver: Optional[dict] = None, loop: Optional[dict] = None) -> Path:
     data = yaml.safe_load(QUICKSTART.read_text())
+    if loop:
+        data.setdefault("loop", {}).update(loop)
     data["telemetry"] = {"path": str(tmp_path / "telemetry.csv")}
     data["control"] = {"socket": str(tmp_path / "control.sock")}
     data["driver"]["sim"]["realtime"] = realtime

@@ -73,7 +73,9 @@ def test_signal_ends_at_zero_volts_with_every_row(tmp_path, sig):
 
 
 def test_second_start_on_the_same_socket_is_refused_without_touching_the_first(tmp_path):
-    cfg = write_config(tmp_path)
+    # This shared VM stalls the loop now and then (3 late ticks in a row a few times in 10
+    # minutes, docs/benchmarks.md); that overrun fault has nothing to do with the socket.
+    cfg = write_config(tmp_path, loop={"max_consecutive_overruns": 50})
     sock = tmp_path / "control.sock"
     first = spawn("start", "--config", str(cfg))
     try:
@@ -82,7 +84,7 @@ def test_second_start_on_the_same_socket_is_refused_without_touching_the_first(t
         assert second.returncode == 2
         assert "already running" in second.stderr and len(second.stderr.strip().splitlines()) == 1
         now = status(sock)
-        assert now["state"] == "balancing", now
+        assert now["state"] == "balancing", (now["fault"], now["timing"])
         cli("stop", "--socket", str(sock))
         first.communicate(timeout=10)
     finally:
