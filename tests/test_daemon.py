@@ -73,9 +73,7 @@ def test_signal_ends_at_zero_volts_with_every_row(tmp_path, sig):
 
 
 def test_second_start_on_the_same_socket_is_refused_without_touching_the_first(tmp_path):
-    # This shared VM stalls the loop now and then (3 late ticks in a row a few times in 10
-    # minutes, docs/benchmarks.md); that overrun fault has nothing to do with the socket.
-    cfg = write_config(tmp_path, loop={"max_consecutive_overruns": 50})
+    cfg = write_config(tmp_path)
     sock = tmp_path / "control.sock"
     first = spawn("start", "--config", str(cfg))
     try:
