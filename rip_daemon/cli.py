@@ -155,8 +155,18 @@ def _dispatch(args: argparse.Namespace) -> int:
         from rip_daemon.reports.design_report import design_dict, design_text
         from rip_daemon.run.session import design_from_config
 
-        design = design_from_config(load_config(args.config))
-        print(json.dumps(design_dict(design), indent=2) if args.json else design_text(design))
+        config = load_config(args.config)
+        design = design_from_config(config)
+        comp = config.controller.compensation  # not part of the design, but the law the loop runs
+        if args.json:
+            out = design_dict(design)
+            out["compensation"] = None if comp is None else {"deadband": comp.deadband, "coulomb": comp.coulomb,
+                                                             "band": comp.band}
+            print(json.dumps(out, indent=2))
+        else:
+            print(design_text(design) + ("" if comp is None else
+                  f"\ncompensation: deadband {comp.deadband:g} V, Coulomb {comp.coulomb:g} V "
+                  f"(at rest below {comp.band:g} rad/s: in the direction of the push)"))
         return 0
     if cmd == "simulate":
         from rip_daemon.run.simulate import run_simulation, simulation_text

@@ -155,3 +155,22 @@ def test_the_controller_keys_load_from_yaml_and_bad_ones_are_named():
         bad = base()
         bad["controller"][key] = value
         config_error(bad, path, words)
+
+
+def test_design_shows_the_integral_gain_and_the_compensation(tmp_path):
+    import json as _json
+
+    import yaml
+
+    from tests.conftest import PAPER_SIM
+    from tests.test_cli_bad_input import run_cli
+
+    doc = yaml.safe_load(PAPER_SIM.read_text())
+    doc["controller"]["integral"] = {"weight": 10}
+    doc["controller"]["compensation"] = {"deadband": 0.65, "coulomb": 0.6}
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    text = run_cli("design", "--config", str(path), cwd=tmp_path)
+    assert text.returncode == 0 and "K_i = " in text.stdout and "compensation: deadband 0.65 V, Coulomb 0.6 V" in text.stdout
+    out = _json.loads(run_cli("design", "--config", str(path), "--json", cwd=tmp_path).stdout)
+    assert out["K_i"] != 0.0 and out["compensation"] == {"deadband": 0.65, "coulomb": 0.6, "band": 0.02}

@@ -84,7 +84,8 @@ def test_the_cli_prints_the_contract_fields_and_a_map(tmp_path):
 
 
 @pytest.mark.parametrize("args, fragment", [
-    (["--samples", "0"], "--samples"), (["--spread", "1.5"], "--spread"), (["--duration", "-1"], "--duration"),
+    (["--samples", "0"], "--samples"), (["--spread", "1.5"], "--spread"), (["--spread", "0"], "--spread"),
+    (["--duration", "-1"], "--duration"),
     (["--samples", "2", "--duration", "1", "--dask", "nonsense"], "--dask nonsense"),
 ])
 def test_bad_options_are_refused_in_one_line(tmp_path, args, fragment):
