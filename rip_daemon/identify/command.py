@@ -40,14 +40,12 @@ def run(args: argparse.Namespace, load_config: Callable[[str], Any]) -> int:
     from rip_daemon.identify.fit import describe, fit
 
     config = load_config(args.config)
+    from rip_daemon.reports.plot import pyplot, require_folder
+
     for option, path in (("-o", args.output), ("--png", args.png), ("--record", args.record)):
-        if path and not Path(path).resolve().parent.is_dir():
-            raise UsageError(f"{option} {path}: its folder does not exist")
+        require_folder(option, path)
     if args.png:
-        try:
-            import matplotlib  # noqa: F401
-        except ImportError:
-            raise UsageError("--png needs matplotlib: pip install 'rip-daemon[plot]'") from None
+        pyplot("--png")  # refused now, not after the motor has been driven
     if args.sources:
         recordings = [read_recording(p) for p in args.sources]
     else:

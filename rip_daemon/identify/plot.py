@@ -8,12 +8,11 @@ import numpy as np
 
 from rip_daemon.identify.fit import FitResult, segments_of
 from rip_daemon.identify.model import simulate_segment
+from rip_daemon.reports.plot import pyplot
 
 
 def draw_fit(recordings: Sequence[Any], result: FitResult, period_s: float, path: str) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot("--png")
 
     fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
     offset = 0.0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import csv
 import math
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 from hal.errors import first_line
 from rip_daemon.errors import UsageError
@@ -72,6 +72,23 @@ def _number(text: str, name: str, line: int, col: str) -> float:
         raise UsageError(f"{name} line {line}: column {col} is not a number ({shown!r})") from None
 
 
+def pyplot(needed_by: str) -> Any:
+    """matplotlib.pyplot on the file-only Agg backend, or a UsageError saying what needs it."""
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise UsageError(f"{needed_by} needs matplotlib: pip install 'rip-daemon[plot]'") from None
+    return plt
+
+
+def require_folder(option: str, path: Optional[str]) -> None:
+    """Refuse an output path whose folder does not exist, before any work is done."""
+    if path and not Path(path).resolve().parent.is_dir():
+        raise UsageError(f"{option} {path}: its folder does not exist")
+
+
 def plot_run(csv_path: str, output: Optional[str] = None) -> str:
     """Draw angles with the reference, velocities with their estimates, and the voltage."""
     try:
@@ -80,12 +97,7 @@ def plot_run(csv_path: str, output: Optional[str] = None) -> str:
         raise UsageError(f"cannot read telemetry {csv_path}: {exc.strerror or exc}") from None
     if not data["t"]:
         raise UsageError(f"{csv_path} has a header but no rows: nothing to draw")
-    try:
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        raise UsageError("plot needs matplotlib: pip install 'rip-daemon[plot]'") from None
+    plt = pyplot("plot")
     out = output or str(Path(csv_path).with_suffix(".png"))
     t = data["t"]
     truth = any(not math.isnan(v) for v in data.get("alpha_dot_true", []))

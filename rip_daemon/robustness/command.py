@@ -34,12 +34,10 @@ def run(args: argparse.Namespace, load_config: Callable[[str], Any]) -> int:
     from rip_daemon.robustness.sweep import run_samples, stderr_progress
     from rip_daemon.run.session import design_from_config
 
-    config = load_config(args.config)
-    if args.output:
-        from pathlib import Path
+    from rip_daemon.reports.plot import pyplot, require_folder
 
-        if not Path(args.output).resolve().parent.is_dir():
-            raise UsageError(f"-o {args.output}: its folder does not exist")
+    config = load_config(args.config)
+    require_folder("-o", args.output)
     design = design_from_config(config)  # a bad design is refused before any sample runs
     if args.dask is not None:
         try:
@@ -47,10 +45,7 @@ def run(args: argparse.Namespace, load_config: Callable[[str], Any]) -> int:
         except ImportError:
             raise UsageError("--dask needs the dask.distributed package: pip install 'rip-daemon[sweep]'") from None
     if args.output:
-        try:
-            import matplotlib  # noqa: F401
-        except ImportError:
-            raise UsageError("-o needs matplotlib: pip install 'rip-daemon[plot]'") from None
+        pyplot("-o")
     workers = args.workers or os.cpu_count() or 1
     spec = SweepSpec(config=config, spread=args.spread, duration=args.duration, seed=args.seed)
     started = time.perf_counter()

@@ -6,6 +6,7 @@ from typing import Any, Optional
 
 import numpy as np
 
+from rip_daemon.reports.plot import pyplot
 from rip_daemon.robustness.sampling import VARIED, percentiles, score
 
 
@@ -65,9 +66,7 @@ def summary_text(s: dict[str, Any]) -> str:
 
 def draw_map(samples: list[dict[str, Any]], summary: dict[str, Any], path: str) -> None:
     """Success and the (alpha-r)^2 integral over the two most influential parameters."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot("-o")
 
     first, second = (d["parameter"] for d in summary["influence"][:2])
     fig, ax = plt.subplots(figsize=(7, 5.5))
