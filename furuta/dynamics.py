@@ -37,8 +37,9 @@ class FurutaDynamics:
         return (self._j_arm + self._j_swing * sb * sb, self._coupling * math.cos(beta), self._j_swing)
 
     def derivative(self, x: tuple[float, float, float, float], volts: float,
-                   pendulum_held: bool = False) -> tuple[float, float, float, float]:
-        """State derivative at x under `volts`. A held pendulum (a hand on it) has beta'' = 0."""
+                   pendulum_held: bool = False, pendulum_torque: float = 0.0) -> tuple[float, float, float, float]:
+        """State derivative at x under `volts`. A held pendulum (a hand on it) has beta'' = 0;
+        `pendulum_torque` (N m) is an outside torque on the pendulum's joint, a push."""
         _, b, ad, bd = x
         sb, cb = math.sin(b), math.cos(b)
         j_swing = self._j_swing
@@ -48,9 +49,27 @@ class FurutaDynamics:
         f1 = tau - self._br * ad - 2.0 * j_swing * sb * cb * ad * bd + self._coupling * sb * bd * bd
         if pendulum_held:
             return (ad, 0.0, f1 / j11, 0.0)
-        f2 = -self._bp * bd + j_swing * sb * cb * ad * ad + self._gravity_torque * sb
+        f2 = -self._bp * bd + j_swing * sb * cb * ad * ad + self._gravity_torque * sb + pendulum_torque
         det = j11 * j_swing - j12 * j12
         return (ad, bd, (j_swing * f1 - j12 * f2) / det, (j11 * f2 - j12 * f1) / det)
+
+    def voltage_for(self, x: tuple[float, float, float, float], alpha_ddot: float) -> float:
+        """The motor voltage that gives the arm acceleration `alpha_ddot` (rad/s^2) at state x:
+        the arm row solved for the torque with the pendulum row eliminated (model inversion)."""
+        _, b, ad, bd = x
+        sb, cb = math.sin(b), math.cos(b)
+        j_swing = self._j_swing
+        j11 = self._j_arm + j_swing * sb * sb
+        j12 = self._coupling * cb
+        f2 = -self._bp * bd + j_swing * sb * cb * ad * ad + self._gravity_torque * sb
+        tau = ((j11 - j12 * j12 / j_swing) * alpha_ddot + self._br * ad + 2.0 * j_swing * sb * cb * ad * bd
+               - self._coupling * sb * bd * bd + j12 / j_swing * f2)
+        return tau / self._kt_over_r + self._km * ad
+
+    def pendulum_energy(self, beta: float, beta_dot: float) -> float:
+        """The pendulum's energy about its pivot as a multiple of m g l (l: pivot to centre of
+        mass), 0 upright at rest and -2 hanging at rest: the quantity swing-up pumps."""
+        return 0.5 * self._j_swing * beta_dot * beta_dot / self._gravity_torque + math.cos(beta) - 1.0
 
 
 class LinearDynamics:

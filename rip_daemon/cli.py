@@ -152,26 +152,27 @@ def load_config(path: str):
 def _dispatch(args: argparse.Namespace) -> int:
     cmd = args.command
     if cmd == "design":
-        from rip_daemon.reports.design_report import design_dict, design_text
+        from rip_daemon.reports.design_report import design_dict, design_text, law_dict, law_text
         from rip_daemon.run.session import design_from_config
 
         config = load_config(args.config)
         design = design_from_config(config)
-        comp = config.controller.compensation  # not part of the design, but the law the loop runs
-        if args.json:
-            out = design_dict(design)
-            out["compensation"] = None if comp is None else {"deadband": comp.deadband, "coulomb": comp.coulomb,
-                                                             "band": comp.band}
-            print(json.dumps(out, indent=2))
+        if args.json:  # compensation and swing-up are not part of the design, but the law the loop runs
+            print(json.dumps({**design_dict(design), **law_dict(config)}, indent=2))
         else:
-            print(design_text(design) + ("" if comp is None else
-                  f"\ncompensation: deadband {comp.deadband:g} V, Coulomb {comp.coulomb:g} V "
-                  f"(at rest below {comp.band:g} rad/s: in the direction of the push)"))
+            extra = law_text(config)
+            print(design_text(design) + ("\n" + extra if extra else ""))
         return 0
     if cmd == "simulate":
         from rip_daemon.run.simulate import run_simulation, simulation_text
 
-        result = run_simulation(load_config(args.config), duration=args.duration, plant=args.plant,
+        from rip_daemon.reports.design_report import reach_warning, swing_up_reach
+
+        config = load_config(args.config)
+        reach = swing_up_reach(config)
+        if reach is not None and not reach.reachable:
+            print(f"rip-daemon: warning: {reach_warning(reach, config)}", file=sys.stderr)
+        result = run_simulation(config, duration=args.duration, plant=args.plant,
                                 initial_state=args.initial_state, telemetry_path=args.telemetry)
         print(json.dumps(result, indent=2) if args.json else simulation_text(result))
         return 0

@@ -77,6 +77,24 @@ class CompensationConfig:
 
 
 @dataclass(frozen=True)
+class SwingUpConfig:
+    """Energy pumping from hanging to upright, and the catch by the balancing law
+    (rip_daemon/control/swing_up.py; units and the law in docs/design.md)."""
+
+    # m/s^2 of arm-tip acceleration per unit of normalised energy error (hanging at rest is -2)
+    energy_gain: float = field(default=40.0, metadata={"positive": True})
+    max_acceleration: float = field(default=4.0, metadata={"positive": True})  # m/s^2 at the arm tip
+    arm_gain: float = field(default=10.0, metadata={"non_negative": True})     # 1/s^2: pulls the arm to its start
+    catch_angle: float = field(default=0.4, metadata={"positive": True})       # rad from upright
+    # normalised energy pumped to above the upright's, for what the last swing loses on the way up
+    energy_margin: float = field(default=0.1, metadata={"non_negative": True, "max": 1.0})
+    on_fall: Literal["swing_up", "wait"] = "swing_up"
+    max_attempts_per_minute: int = field(default=6, metadata={"positive": True})
+    # rad from hanging: pumping starts only from a pendulum this close to hanging, nearly still
+    start_angle: float = field(default=0.2, metadata={"positive": True, "max": math.pi})
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     """Either LQR weights or K verbatim; either observer poles or L verbatim; optional integral
     action and friction/deadband compensation."""
@@ -86,6 +104,7 @@ class ControllerConfig:
     observer: ObserverConfig = ObserverConfig()
     integral: Optional[IntegralConfig] = None
     compensation: Optional[CompensationConfig] = None
+    swing_up: Optional[SwingUpConfig] = None
 
 
 @dataclass(frozen=True)
@@ -261,6 +280,11 @@ def config_from_data(data: Any, source: str = "<memory>") -> Config:
     limits = from_mapping(LimitsConfig, data["limits"], "limits")
     if limits.engage_angle >= limits.pendulum_angle:
         raise ConfigError("limits.engage_angle", "must be smaller than limits.pendulum_angle")
+    swing = controller.swing_up
+    if swing is not None and swing.catch_angle >= limits.pendulum_angle:
+        raise ConfigError("controller.swing_up.catch_angle",
+                          f"must be smaller than limits.pendulum_angle ({limits.pendulum_angle:g}): the gap "
+                          "between them is the hysteresis that keeps catch and fall from chattering")
     reference = from_mapping(ReferenceConfig, data.get("reference"), "reference")
     driver = _driver(data["driver"], plant)
     telemetry = from_mapping(TelemetryConfig, data.get("telemetry"), "telemetry")

@@ -131,8 +131,8 @@ def test_a_controller_that_asks_for_nan_gets_0_v_on_the_motor_and_a_latched_faul
             def __getattr__(self, name):
                 return getattr(inner, name)
 
-            def step(self, alpha, beta, r, enabled=True):
-                u = inner.step(alpha, beta, r, enabled)
+            def step(self, alpha, beta, r, enabled=True, swinging_up=False):
+                u = inner.step(alpha, beta, r, enabled, swinging_up)
                 return math.nan if len(applied) >= 100 else u
 
         return NanAfterHalfASecond()

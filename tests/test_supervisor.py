@@ -137,6 +137,7 @@ FAULT_POLICY = {
     FaultKind.NON_FINITE_OUTPUT: (True, 4, "non-finite output"),
     FaultKind.DRIVER_ERROR: (True, 3, "driver error"),
     FaultKind.OUTPUT_UNCONFIRMED: (True, 3, "output unconfirmed"),
+    FaultKind.SWING_UP_ATTEMPTS: (True, 4, "swing-up attempts"),
 }
 
 
@@ -202,7 +203,7 @@ def test_a_missed_reading_is_counted_and_the_held_one_checked(paper_config):
 
 
 def test_state_values_are_the_contract_strings():
-    assert [s.value for s in State] == ["waiting_upright", "balancing", "fault", "stopped"]
+    assert [s.value for s in State] == ["waiting_upright", "balancing", "fault", "stopped", "swinging_up"]
 
 
 def test_an_unconfirmed_0_v_supersedes_a_latched_fault(paper_config):

@@ -48,8 +48,10 @@ class _DifferenceLqrBase:
         self.saturated = False
         self._reset_filter()
 
-    def step(self, alpha: float, beta: float, r: float, enabled: bool = True) -> float:
-        """One tick: difference the measurement, then u = sat(-K (x_hat - [r, 0, 0, 0]))."""
+    def step(self, alpha: float, beta: float, r: float, enabled: bool = True,
+             swinging_up: bool = False) -> float:
+        """One tick: difference the measurement, then u = sat(-K (x_hat - [r, 0, 0, 0])) (it cannot pump)."""
+        enabled = enabled and not swinging_up
         if self._prev is None:
             self.reset(alpha, beta)
         pa, pb = self._prev  # type: ignore[misc]

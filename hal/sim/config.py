@@ -33,6 +33,15 @@ class FaultConfig:
 
 
 @dataclass(frozen=True)
+class PushConfig:
+    """A push on the pendulum: `torque` N m about its joint from `at` s (plant time) for `duration` s."""
+
+    at: float = field(metadata={"non_negative": True})
+    torque: float
+    duration: float = field(metadata={"positive": True})
+
+
+@dataclass(frozen=True)
 class FrictionConfig:
     """Dry friction of the simulated rig's joints, N m (furuta/friction.py: how it sticks)."""
 
@@ -77,3 +86,4 @@ class SimConfig:
     amplifier: Optional[AmplifierConfig] = None
     delay_ticks: int = field(default=0, metadata={"non_negative": True, "max": 1000})  # readings this many periods old
     faults: tuple[FaultConfig, ...] = ()
+    pushes: tuple[PushConfig, ...] = ()  # knocks on the pendulum, for tests and demos

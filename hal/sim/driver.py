@@ -43,6 +43,7 @@ class SimDriver(Driver):
         self._delay = DelayLine(config.delay_ticks)
         self._friction = FrictionStage(config.friction, FurutaDynamics(plant))
         self._faults = sorted(config.faults, key=lambda f: f.at)
+        self._pushes = tuple((p.at, p.at + p.duration, p.torque) for p in config.pushes)
         self._state = tuple(float(v) for v in config.initial_state)
         self._plant_t = 0.0
         self._substep = 0
@@ -55,6 +56,9 @@ class SimDriver(Driver):
     def _open(self) -> None:
         if len(self._state) != 4 or not all(math.isfinite(v) for v in self._state):
             raise DriverConfigError("driver.sim.initial_state", "expected 4 finite numbers")
+        if self._pushes and self._config.dynamics == "linear":
+            raise DriverConfigError("driver.sim.pushes", "need dynamics: nonlinear (a push is far outside "
+                                                         "where the linear plant means anything)")
         self._t0 = self._context.clock()
         self._plant_t = 0.0
         self._substep = 0
@@ -123,7 +127,6 @@ class SimDriver(Driver):
         """
         h = self._h
         target = int(math.floor(t / h + 1e-6))
-        f = self._dynamics.derivative
         d = self._disturbance
         x = self._state
         n = self._substep
@@ -134,6 +137,12 @@ class SimDriver(Driver):
             pt = n * h
             held = pt < held_until
             x_start = x
+            push = self._push_torque(pt) if self._pushes else 0.0
+            if push:  # held constant over the substep: a push lasts many of them
+                dyn = self._dynamics
+                f = lambda x_, v_, held_, dyn=dyn, push=push: dyn.derivative(x_, v_, held_, push)  # noqa: E731
+            else:
+                f = self._dynamics.derivative
             x = rk4_step(f, x, motor + d(pt), motor + d(pt + 0.5 * h), motor + d(pt + h), h, held)
             if held:
                 x = (x[0], x[1], x[2], 0.0)
@@ -143,6 +152,10 @@ class SimDriver(Driver):
         self._state = x
         self._substep = n
         self._plant_t = n * h
+
+    def _push_torque(self, t: float) -> float:
+        """The pushes' torque on the pendulum at plant time t (N m)."""
+        return sum(torque for start, end, torque in self._pushes if start <= t < end)
 
     def _measure(self) -> tuple[float, float]:
         """Encoder readings: quantised to whole counts (the pendulum's from a zero that may be off

@@ -11,7 +11,8 @@ class Controller(Protocol):
     """A discrete control law called once per tick with the measured angles and the reference.
 
     `step` returns the voltage it wants (already saturated at the configured limit); with
-    `enabled` false it returns 0 V but keeps its estimators tracking the plant. After each step
+    `enabled` false it returns 0 V but keeps its estimators tracking the plant; with
+    `swinging_up` (the supervisor's state `swinging_up`) it pumps, if it can, else returns 0 V. After each step
     the velocity estimates and whether the output saturated are readable as attributes; then
     `applied` tells it the voltage the motor really got (what the driver confirmed; when the
     driver could not say, the loop passes the last voltage it did confirm), which is what its
@@ -26,7 +27,8 @@ class Controller(Protocol):
         """Start the estimators at the reading (alpha, beta), with zero velocity estimates."""
         ...
 
-    def step(self, alpha: float, beta: float, r: float, enabled: bool = True) -> float:
+    def step(self, alpha: float, beta: float, r: float, enabled: bool = True,
+             swinging_up: bool = False) -> float:
         """One tick: estimate and compute the voltage; returns the voltage."""
         ...
 

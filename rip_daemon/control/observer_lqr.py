@@ -62,20 +62,28 @@ class ObserverLqrController:
         """z, the integral of (alpha - r) over the ticks it has counted (rad s)."""
         return self._z
 
-    def reset(self, alpha: float, beta: float) -> None:
-        """Start the observer with zero velocity estimates at the measurement y."""
-        self._eta1 = -(self._l11 * alpha + self._l12 * beta)
-        self._eta2 = -(self._l21 * alpha + self._l22 * beta)
-        self.alpha_dot_hat = 0.0
-        self.beta_dot_hat = 0.0
+    @property
+    def feedforward(self) -> float:
+        """This tick's compensation voltage (V), part of the output but not of the linear model."""
+        return self._feedforward
+
+    def reset(self, alpha: float, beta: float, alpha_dot: float = 0.0, beta_dot: float = 0.0) -> None:
+        """Start the observer at the measurement y with these velocity estimates (default 0)."""
+        self._eta1 = alpha_dot - (self._l11 * alpha + self._l12 * beta)
+        self._eta2 = beta_dot - (self._l21 * alpha + self._l22 * beta)
+        self.alpha_dot_hat = alpha_dot
+        self.beta_dot_hat = beta_dot
         self.saturated = False
 
-    def step(self, alpha: float, beta: float, r: float, enabled: bool = True) -> float:
+    def step(self, alpha: float, beta: float, r: float, enabled: bool = True,
+             swinging_up: bool = False) -> float:
         """One tick: estimate the velocities and compute the saturated voltage.
 
         With `enabled` false the output is 0 V but the observer keeps tracking the plant, so
-        the estimates are already converged when balancing engages.
+        the estimates are already converged when balancing engages. This law cannot pump:
+        asked to swing up (`swinging_up`), it outputs 0 V (`SwingUpController` can).
         """
+        enabled = enabled and not swinging_up
         ad_hat = self._eta1 + self._l11 * alpha + self._l12 * beta
         bd_hat = self._eta2 + self._l21 * alpha + self._l22 * beta
         if enabled:

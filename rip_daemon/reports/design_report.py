@@ -6,7 +6,9 @@ from typing import Any
 
 import numpy as np
 
+from rip_daemon.config import Config
 from rip_daemon.control.design import Design
+from rip_daemon.control.swing_up_reach import Reach, bang_bang_reach
 from rip_daemon.jsonable import plain
 
 
@@ -66,4 +68,50 @@ def design_text(d: Design) -> str:
         f"  Gamma_u = {row(d.Gamma_u)}",
         f"sampled closed loop at {1.0 / d.period_s:g} Hz: max |z| = {np.max(np.abs(d.discrete_closed_loop_poles)):.4f} (stable)",
     ]
+    return "\n".join(lines)
+
+
+def swing_up_reach(config: Config) -> Reach | None:
+    """How far bang-bang pumping at limits.voltage gets on the configured plant (None: no swing-up)."""
+    if config.controller.swing_up is None:
+        return None
+    return bang_bang_reach(config.plant, config.limits.voltage, config.period_s)
+
+
+def reach_warning(reach: Reach, config: Config) -> str:
+    """The sentence that says the upright energy is out of reach, and why."""
+    return (f"swing-up cannot reach the upright: even bang-bang pumping at +/-{reach.voltage:g} V gets only "
+            f"{100 * reach.fraction:.0f} % of the upright energy in {reach.horizon_s:g} s with "
+            f"plant.pendulum_damping {config.plant.pendulum_damping:g} N m s/rad")
+
+
+def law_dict(config: Config) -> dict[str, Any]:
+    """What the loop runs beside the design: compensation and swing-up, as configured."""
+    comp, swing = config.controller.compensation, config.controller.swing_up
+    out: dict[str, Any] = {
+        "compensation": None if comp is None else {"deadband": comp.deadband, "coulomb": comp.coulomb,
+                                                   "band": comp.band},
+        "swing_up": None,
+    }
+    if swing is not None:
+        reach = swing_up_reach(config)
+        out["swing_up"] = {**plain(swing.__dict__), "bang_bang_reach": {
+            "fraction": reach.fraction, "reached_upright_s": reach.reached_upright_s,
+            "voltage": reach.voltage, "horizon_s": reach.horizon_s}}
+    return out
+
+
+def law_text(config: Config) -> str:
+    """`law_dict` for a person: a line each for compensation and swing-up (empty without them)."""
+    comp, swing = config.controller.compensation, config.controller.swing_up
+    lines = []
+    if comp is not None:
+        lines.append(f"compensation: deadband {comp.deadband:g} V, Coulomb {comp.coulomb:g} V "
+                     f"(at rest below {comp.band:g} rad/s: in the direction of the push)")
+    if swing is not None:
+        reach = swing_up_reach(config)
+        lines.append(f"swing-up: energy gain {swing.energy_gain:g} (m/s^2)/unit, at most {swing.max_acceleration:g} m/s^2 "
+                     f"at the arm tip, catch inside {swing.catch_angle:g} rad, on a fall: {swing.on_fall}")
+        lines.append(f"  bang-bang at +/-{reach.voltage:g} V reaches the upright energy after {reach.reached_upright_s:.2f} s"
+                     if reach.reachable else "  warning: " + reach_warning(reach, config))
     return "\n".join(lines)

@@ -69,6 +69,7 @@ class RunSummary:
         self.max_abs_beta = 0.0
         self.max_abs_u = 0.0
         self._after_fault = False
+        self._balanced = False
         self._fall_angle = fall_angle
         self.passed_fall_angle = False   # |beta| ever beyond limits.pendulum_angle, balancing or not
         self.x1_sq = self.x2_sq = self.u_abs = self.u_sq = 0.0
@@ -83,12 +84,14 @@ class RunSummary:
             balancing: bool, saturated: bool, fault: bool = False) -> None:
         """One tick; t_ref is the reference time (None while not balancing), fault: state is `fault`.
 
-        max_abs_beta covers the run up to and including the first tick in `fault`.
+        max_abs_beta and passed_fall_angle count from the first balancing tick (a pendulum that
+        hangs or is being swung up has not fallen), max_abs_beta up to the first tick in `fault`.
         """
         self.ticks += 1
-        if abs(beta) > self._fall_angle:
+        self._balanced = self._balanced or balancing
+        if self._balanced and abs(beta) > self._fall_angle:
             self.passed_fall_angle = True
-        if not self._after_fault:  # what a fallen pendulum does once the motor is off is not the controller's
+        if self._balanced and not self._after_fault:  # what a fallen pendulum does once the motor is off is not the controller's
             if abs(beta) > self.max_abs_beta and math.isfinite(beta):
                 self.max_abs_beta = abs(beta)
             self._after_fault = fault

@@ -127,6 +127,7 @@ class ControlLoop:
         else:
             sup.observe(t, alpha, beta, self.u)
         balancing = sup.state is State.BALANCING
+        swinging_up = sup.state is State.SWINGING_UP
         t_ref = t - sup.engaged_at if balancing and sup.engaged_at is not None else None
         r = self.schedule(t_ref) if t_ref is not None else 0.0
         u = 0.0
@@ -135,7 +136,7 @@ class ControlLoop:
             if not self._observer_started:  # zero velocity estimates at the first reading
                 ctrl.reset(alpha, beta)
                 self._observer_started = True
-            u = ctrl.step(alpha, beta, r, enabled=balancing)
+            u = ctrl.step(alpha, beta, r, enabled=balancing, swinging_up=swinging_up)
         u = self._write(t, sup.output(t, u))  # what the motor really gets (NaN: unknown)
         if stepped:  # unknown (NaN): the last voltage the device confirmed is the best guess there is
             ctrl.applied(u if u == u else self.driver.last_written)

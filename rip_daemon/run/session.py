@@ -19,8 +19,11 @@ from hal import Driver, DriverContext, create_driver, driver_config_class
 from hal.errors import first_line
 from rip_daemon.config import Config, DriverConfig, with_sim_truth
 from rip_daemon.control.design import Design, build_design
+from rip_daemon.control.compensation import Compensation
 from rip_daemon.control.interface import Controller
+from rip_daemon.control.modes import SwingUpController
 from rip_daemon.control.observer_lqr import ObserverLqrController
+from rip_daemon.control.swing_up import EnergyPump, SwingObserver
 from rip_daemon.control.reference import StepSchedule
 from rip_daemon.errors import DesignError
 from rip_daemon.reports.summary import RunSummary
@@ -118,6 +121,17 @@ def _pendulum_check(design: Design, config: Config) -> Optional[FrozenPendulumCh
     return FrozenPendulumCheck(equation, config.period_s, max_window_s=config.limits.frozen_time)
 
 
+def default_controller(config: Config, design: Design) -> Controller:
+    """The observer + LQR, behind the swing-up mode manager when `controller.swing_up` is set."""
+    ctl, limits = config.controller, config.limits
+    balance = ObserverLqrController(design, limits.voltage, compensation=ctl.compensation)
+    if ctl.swing_up is None:
+        return balance
+    compensation = Compensation(ctl.compensation) if ctl.compensation is not None else None
+    pump = EnergyPump(ctl.swing_up, config.plant, limits.voltage, limits.arm_angle, compensation)
+    return SwingUpController(balance, pump, SwingObserver(config.plant, config.period_s))
+
+
 def build_session(config: Config, clock: Clock, *, engage_at_once: bool = False,
                   telemetry_path: Optional[str] = None, summary_window_end: float = math.inf,
                   services: Sequence[Service] = (), on_state_change: StateChange | None = None,
@@ -138,9 +152,10 @@ def build_session(config: Config, clock: Clock, *, engage_at_once: bool = False,
     supervisor = Supervisor(config.limits, config.period_s, engage_at_once=engage_at_once,
                             max_consecutive_overruns=config.loop.max_consecutive_overruns,
                             on_change=on_state_change, on_fault=on_fault,
-                            pendulum_check=_pendulum_check(design, config))
+                            pendulum_check=_pendulum_check(design, config),
+                            swing_up=config.controller.swing_up)
     if controller_factory is None:
-        controller = ObserverLqrController(design, limit, compensation=config.controller.compensation)
+        controller = default_controller(config, design)
     else:
         controller = controller_factory(design, limit)
     telemetry = None

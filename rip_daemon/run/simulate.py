@@ -28,7 +28,7 @@ def run_simulation(config: Config, *, duration: Optional[float] = None, plant: O
     given = initial_state is not None
     config = with_sim_driver(config, initial_state, plant)
     beta0 = config.driver.settings.initial_state[1]
-    if abs(math.remainder(beta0, 2.0 * math.pi)) > config.limits.pendulum_angle:
+    if config.controller.swing_up is None and abs(math.remainder(beta0, 2.0 * math.pi)) > config.limits.pendulum_angle:
         raise ConfigError("--initial-state" if given else "driver.sim.initial_state",
                           f"the pendulum starts at beta = {beta0:g} rad, beyond limits.pendulum_angle "
                           f"{config.limits.pendulum_angle:g}: balancing cannot start there")
@@ -56,6 +56,10 @@ def run_simulation(config: Config, *, duration: Optional[float] = None, plant: O
         "fault_kind": sup.first.kind.key if sup.first is not None else None,
         "final_state": sup.state,
         "final_u_confirmed": loop.final_u_confirmed,
+        "swing_up": config.controller.swing_up is not None,
+        "swing_up_s": sup.first_catch_t,
+        "catches": sup.catches,
+        "falls": sup.falls,
     }
     result.update(loop.summary.as_dict())
     result["telemetry"] = telemetry_path
@@ -72,6 +76,10 @@ def simulation_text(result: dict[str, Any]) -> str:
         f"max |beta| {result['max_abs_beta']:.3f} rad; max |u| {result['max_abs_u']:.2f} V; "
         f"saturated {100 * result['saturated_fraction']:.2f} % of ticks",
     ]
+    if result.get("swing_up"):
+        lines.append(f"swing-up: caught after {result['swing_up_s']:.2f} s; {result['catches']} catch(es), "
+                     f"{result['falls']} fall(s)" if result["swing_up_s"] is not None else
+                     "swing-up: never caught")
     i = result["integrals"]
     lines.append(f"integrals: (alpha-r)^2 {i['x1_sq']:.4g}, beta^2 {i['x2_sq']:.4g}, |u| {i['u_abs']:.4g}, u^2 {i['u_sq']:.4g}")
     for s in result["steps"]:

@@ -14,12 +14,13 @@ from rip_daemon.errors import EXIT_DRIVER, EXIT_FAULT
 
 
 class State(StrEnum):
-    """The state of a run; only `BALANCING` may drive the motor."""
+    """The state of a run; only `BALANCING` and `SWINGING_UP` may drive the motor."""
 
     WAITING = "waiting_upright"
     BALANCING = "balancing"
     FAULT = "fault"
     STOPPED = "stopped"
+    SWINGING_UP = "swinging_up"  # pumping the pendulum up (controller.swing_up)
 
 
 @unique  # two kinds with the same policy tuple would otherwise silently be one
@@ -32,6 +33,7 @@ class FaultKind(Enum):
     FROZEN_ENCODER = ("frozen encoder", True, EXIT_FAULT)
     OVERRUN = ("overrun", True, EXIT_FAULT)
     NON_FINITE_OUTPUT = ("non-finite output", True, EXIT_FAULT)
+    SWING_UP_ATTEMPTS = ("swing-up attempts", True, EXIT_FAULT)  # pumping again and again: stop thrashing
     DRIVER_ERROR = ("driver error", True, EXIT_DRIVER)
     # The device did not confirm 0 V: the motor may still be energised. It supersedes any
     # latched fault, because it is what a person at the rig must know first.

@@ -1,8 +1,11 @@
 """The safety state machine: the one place that decides when the motor may be driven, and why not.
 
 waiting_upright --(|beta| < engage_angle, held nearly still for engage_hold)--> balancing
-balancing --(fall)--> fault --(fall_holdoff)--> waiting_upright
-balancing --(arm limit, frozen encoder)--> fault (latched)
+waiting_upright --(swing-up configured; hanging within start_angle, nearly still for engage_hold)--> swinging_up
+swinging_up --(|beta| < catch_angle)--> balancing
+balancing --(fall, on_fall: swing_up)--> swinging_up
+balancing --(fall, otherwise)--> fault --(fall_holdoff)--> waiting_upright
+balancing, swinging_up --(arm limit, frozen encoder, too many swing-ups a minute)--> fault (latched)
 any --(bad reading, driver error, overrun burst, non-finite output)--> fault (latched)
 any --(stop)--> stopped
 
@@ -15,15 +18,17 @@ which exit code a run that ends on it has.
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Callable, Optional
 
 from hal.errors import HalError
-from rip_daemon.config import LimitsConfig
+from rip_daemon.config import LimitsConfig, SwingUpConfig
 from rip_daemon.errors import EXIT_OK
 from rip_daemon.safety.faults import Fault, FaultKind, State
 from rip_daemon.safety.pendulum_check import FrozenPendulumCheck
 
 _RATE_FILTER_S = 0.05  # time constant of the "held still" rate estimate
+_ATTEMPT_WINDOW_S = 60.0  # swing_up.max_attempts_per_minute counts the starts in this window
 
 StateChange = Callable[[State, State, str], None]
 FaultSeen = Callable[[Fault], None]
@@ -35,7 +40,8 @@ class Supervisor:
     def __init__(self, limits: LimitsConfig, period_s: float, *, engage_at_once: bool = False,
                  max_consecutive_overruns: int = 3, on_change: StateChange | None = None,
                  on_fault: FaultSeen | None = None,
-                 pendulum_check: FrozenPendulumCheck | None = None) -> None:
+                 pendulum_check: FrozenPendulumCheck | None = None,
+                 swing_up: SwingUpConfig | None = None) -> None:
         self.limits = limits
         self.period_s = period_s
         self.engage_hold = limits.engage_hold
@@ -57,12 +63,18 @@ class Supervisor:
         self._rate_a = 0.0
         self._rate_b = 0.0
         self._upright_since: Optional[float] = None
+        self._hanging_since: Optional[float] = None
         self._fault_until = 0.0
         self._beta_still_since = 0.0
         self._alpha_still_since = 0.0
         self._pendulum_check = pendulum_check  # the model-based frozen-pendulum check, if any
         self._irregular_sample = False  # this tick's reading is held or late: the check skips it
         self._check_restart = True      # ... and starts its fit afresh at the next regular one
+        self._swing = swing_up
+        self._swing_allowed = swing_up is not None  # on_fall: wait ends it at the first fall
+        self._swing_starts: deque[float] = deque()
+        self.catches = 0                         # swinging_up -> balancing hand-overs
+        self.first_catch_t: Optional[float] = None
 
     # ----- what status and the exit code read ------------------------------------------
     @property
@@ -105,7 +117,11 @@ class Supervisor:
                 return self.fault(t, FaultKind.IMPLAUSIBLE_READING,
                                   f"angle jumped by {max(abs(da), abs(db)):.3f} rad in one tick (limit {jump:g} rad)")
             self._update_still(da, db)
-            frozen = self._frozen(t, alpha, beta, da, db, u_applied) if self.state is State.BALANCING else None
+            frozen = None
+            if self.state is State.BALANCING:
+                frozen = self._frozen(t, alpha, beta, da, db, u_applied)
+            elif self.state is State.SWINGING_UP:
+                frozen = self._frozen_counts(t, da, db, u_applied)
             if frozen is not None:
                 return self.fault(t, FaultKind.FROZEN_ENCODER, frozen)
         if self.state is State.FAULT:
@@ -114,11 +130,20 @@ class Supervisor:
                 self._upright_since = None
             return self.state
         if self.state is State.WAITING:
+            if self._swing_allowed and self._may_start_swing(t, alpha, beta):
+                return self._start_swing(t, f"pendulum hanging still (beta={beta:.3f} rad)")
             if self._may_engage(t, alpha, beta):
-                self.engaged_at = t
-                self._beta_still_since = self._alpha_still_since = t
-                self._check_restart = True
-                self._change(State.BALANCING, f"pendulum upright (beta={beta:.3f} rad)")
+                self._engage(t, f"pendulum upright (beta={beta:.3f} rad)")
+            return self.state
+        if self.state is State.SWINGING_UP:
+            if abs(alpha) > self.limits.arm_angle:
+                return self.fault(t, FaultKind.ARM_LIMIT, f"|alpha| = {abs(alpha):.3f} rad > limits.arm_angle "
+                                                          f"{self.limits.arm_angle:g}")
+            if abs(beta) < self._swing.catch_angle:  # type: ignore[union-attr]
+                self.catches += 1
+                if self.first_catch_t is None:
+                    self.first_catch_t = t
+                self._engage(t, f"caught (beta={beta:.3f} rad)")
             return self.state
         if abs(beta) > self.limits.pendulum_angle:
             self.falls += 1
@@ -167,8 +192,9 @@ class Supervisor:
         return self.state
 
     def output(self, t: float, u: float) -> float:
-        """The voltage that may be written now: the controller's `u` while balancing, else 0 V."""
-        if self.state is not State.BALANCING:
+        """The voltage that may be written now: the controller's `u` while balancing or swinging
+        up, else 0 V."""
+        if self.state is not State.BALANCING and self.state is not State.SWINGING_UP:
             return 0.0
         if not math.isfinite(u):
             self.fault(t, FaultKind.NON_FINITE_OUTPUT, f"the controller asked for {u!r} V")
@@ -189,6 +215,10 @@ class Supervisor:
         self.engaged_at = None
         if self._on_fault is not None:
             self._on_fault(fault)
+        if kind is FaultKind.FALL and self._swing is not None:
+            if self._swing.on_fall == "swing_up":  # no hold-off, no stillness: catch it on its way
+                return self._start_swing(t, f"{fault.reason}; swinging up again")
+            self._swing_allowed = False  # on_fall: wait: a hand raises it from now on
         self._change(State.FAULT, fault.reason)
         return self.state
 
@@ -198,6 +228,45 @@ class Supervisor:
             self._change(State.STOPPED, reason)
 
     # ----- helpers ---------------------------------------------------------------------
+    def _engage(self, t: float, why: str) -> None:
+        self.engaged_at = t
+        self._beta_still_since = self._alpha_still_since = t
+        self._check_restart = True
+        self._change(State.BALANCING, why)
+
+    def _start_swing(self, t: float, why: str) -> State:
+        """Enter `swinging_up`, unless it has started too often this last minute (a latched fault)."""
+        starts = self._swing_starts
+        while starts and starts[0] <= t - _ATTEMPT_WINDOW_S:
+            starts.popleft()
+        allowed = self._swing.max_attempts_per_minute  # type: ignore[union-attr]
+        if len(starts) >= allowed:
+            return self.fault(t, FaultKind.SWING_UP_ATTEMPTS,
+                              f"{len(starts)} swing-ups in the last {_ATTEMPT_WINDOW_S:g} s "
+                              f"(controller.swing_up.max_attempts_per_minute {allowed})")
+        starts.append(t)
+        self._beta_still_since = self._alpha_still_since = t
+        self._upright_since = None
+        self._change(State.SWINGING_UP, why)
+        return self.state
+
+    def _may_start_swing(self, t: float, alpha: float, beta: float) -> bool:
+        """Hanging within swing_up.start_angle and held nearly still for engage_hold: a service
+        that restarts while the pendulum still swings must not lunge at it."""
+        lim = self.limits
+        hanging = (abs(math.remainder(beta - math.pi, 2.0 * math.pi)) < self._swing.start_angle  # type: ignore[union-attr]
+                   and abs(alpha) < lim.arm_angle)
+        if self._engage_at_once:
+            self._engage_at_once = not hanging
+            return hanging
+        still = max(abs(self._rate_a), abs(self._rate_b)) < lim.engage_still_rate
+        if not (hanging and still):
+            self._hanging_since = None
+            return False
+        if self._hanging_since is None:
+            self._hanging_since = t
+        return t - self._hanging_since >= self.engage_hold - 1e-9
+
     def _may_engage(self, t: float, alpha: float, beta: float) -> bool:
         lim = self.limits
         if self._engage_at_once:
@@ -240,6 +309,11 @@ class Supervisor:
                     return (f"the pendulum count has not changed for {check.held_for:.3f} s while the "
                             f"arm's motion says the pendulum moved {moved:.4f} rad "
                             f"(limits.frozen_residual {lim.frozen_residual:g})")
+        return self._frozen_counts(t, da, db, u_applied)
+
+    def _frozen_counts(self, t: float, da: float, db: float, u_applied: float) -> Optional[str]:
+        """The count rules: a count that stands still for frozen_time while the motor is driven."""
+        lim = self.limits
         # The window runs while a voltage is applied: only a simulation started exactly at the
         # equilibrium with exactly 0 V stays that still, and then nothing is being driven blind.
         if db != 0.0 or u_applied == 0.0:
@@ -249,7 +323,7 @@ class Supervisor:
             self._alpha_still_since = t
         if t - self._beta_still_since >= lim.frozen_time - 1e-9:
             return (f"the pendulum count has not changed for {lim.frozen_time:g} s "
-                    "while balancing (an upright pendulum is never that still)")
+                    f"while {self.state} (a driven pendulum is never that still)")
         if t - self._alpha_still_since >= lim.frozen_time - 1e-9:
             return (f"the arm count has not changed for {lim.frozen_time:g} s "
                     f"while |u| >= {lim.frozen_voltage:g} V")

@@ -1,0 +1,301 @@
+"""Swing-up, catch and recovery (issue 11 section 1): the law, the mode manager, the supervisor's
+new state and its limits, sim pushes, and the whole show in `simulate` and in `start`."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import random
+
+import pytest
+
+from furuta import FurutaDynamics, FurutaParameters
+from hal.errors import DriverConfigError
+from hal.sim.config import PushConfig
+from rip_daemon.config import SwingUpConfig, load_config, parse_config
+from rip_daemon.control.swing_up import BRAKE_FRACTION, EnergyPump
+from rip_daemon.control.swing_up_reach import bang_bang_reach
+from rip_daemon.run.clock import VirtualClock
+from rip_daemon.run.session import build_session, with_sim_driver
+from rip_daemon.run.simulate import run_simulation
+from rip_daemon.safety.faults import FaultKind, State
+from rip_daemon.safety.supervisor import Supervisor
+from rip_daemon.schema import ConfigError
+from tests.conftest import REPO, with_sim
+from tests.daemon_helpers import cli, stopped_event, telemetry, write_config
+
+SWING_SIM = REPO / "config" / "swing-up-sim.yaml"
+
+
+@pytest.fixture
+def swing_config():
+    return load_config(SWING_SIM)
+
+
+def run_probed(config, seconds, engage_at_once=True):
+    """Run in lockstep; per tick: (t, state, true alpha, true beta (wrapped), the driver's output V,
+    true velocities, the controller's velocity estimates)."""
+    rows = []
+
+    class Probe:
+        def poll(self, loop):
+            x = loop.driver.ground_truth()
+            rows.append((loop.t, loop.supervisor.state, x[0], math.remainder(x[1], 2 * math.pi),
+                         loop.driver.output_voltage, x[2], x[3], loop.controller.alpha_dot_hat,
+                         loop.controller.beta_dot_hat))
+
+    session = build_session(config, VirtualClock(), engage_at_once=engage_at_once, services=[Probe()])
+    session.run(seconds)
+    return session, rows
+
+
+# ----- the law -----------------------------------------------------------------------------
+def test_voltage_for_gives_the_asked_arm_acceleration():
+    model = FurutaDynamics(FurutaParameters())
+    rng = random.Random(3)
+    for _ in range(50):
+        x = (rng.uniform(-3, 3), rng.uniform(-math.pi, math.pi), rng.uniform(-10, 10), rng.uniform(-20, 20))
+        want = rng.uniform(-100, 100)
+        assert model.derivative(x, model.voltage_for(x, want))[2] == pytest.approx(want, rel=1e-9, abs=1e-9)
+
+
+def test_energy_is_zero_upright_and_minus_two_hanging_and_conserved_on_a_free_swing():
+    model = FurutaDynamics(dataclasses.replace(FurutaParameters(), pendulum_damping=0.0, arm_friction=0.0))
+    assert model.pendulum_energy(0.0, 0.0) == pytest.approx(0.0)
+    assert model.pendulum_energy(math.pi, 0.0) == pytest.approx(-2.0)
+    # with the arm held (its row ignored) the pendulum alone conserves it: integrate beta only
+    j = FurutaParameters().pendulum_mass * FurutaParameters().pendulum_length ** 2 / 3
+    mgl = FurutaParameters().pendulum_mass * 9.8 * FurutaParameters().pendulum_length / 2
+    b, bd, h = 2.0, 0.0, 1e-4
+    e0 = model.pendulum_energy(b, bd)
+    for _ in range(20000):
+        bd += h * mgl * math.sin(b) / j
+        b += h * bd
+    assert model.pendulum_energy(b, bd) == pytest.approx(e0, abs=2e-3)
+
+
+def test_pump_adds_energy_below_and_removes_it_above_the_target():
+    p = FurutaParameters()
+    pump = EnergyPump(SwingUpConfig(arm_gain=0.0), p, 10.0, 3.5)
+    coupling_sign = 1.0  # d E / dt = -(L1 / g) * a_tip * beta' * cos(beta): the pump must make it positive
+    for beta, beta_dot in ((3.0, 2.0), (2.5, -4.0), (-2.0, 6.0), (1.0, -1.0)):
+        below = pump.acceleration(0.0, beta, 0.0, beta_dot)
+        assert -coupling_sign * below * beta_dot * math.cos(beta) > 0, (beta, beta_dot)
+    fast = 2 * math.sqrt(3 * 9.8 / (2 * p.pendulum_length))  # well above the upright energy
+    above = pump.acceleration(0.0, 0.3, 0.0, fast)
+    assert -above * fast * math.cos(0.3) < 0
+
+
+def test_pump_brakes_before_the_arm_limit():
+    pump = EnergyPump(SwingUpConfig(), FurutaParameters(), 10.0, 3.5)
+    amax = SwingUpConfig().max_acceleration
+    # moving out at 8 rad/s it stops after 8^2 * L1 / (2 amax) = 0.68 rad: from 2.4 rad that passes 0.85 * 3.5
+    assert pump.acceleration(2.4, 3.0, 8.0, 1.0) == -amax and pump.braking
+    assert pump.acceleration(-2.4, 3.0, -8.0, 1.0) == amax
+    # the same speed towards the centre is not braked
+    pump.acceleration(2.4, 3.0, -8.0, 1.0)
+    assert not pump.braking
+    assert BRAKE_FRACTION < 1.0
+
+
+def test_bang_bang_reach_says_what_the_damping_allows():
+    table1 = bang_bang_reach(FurutaParameters(), 10.0, 0.005)
+    assert not table1.reachable and 0.8 < table1.fraction < 0.95
+    light = bang_bang_reach(dataclasses.replace(FurutaParameters(), pendulum_damping=5e-5), 10.0, 0.005)
+    assert light.reachable and light.reached_upright_s < 2.0
+
+
+# ----- config ------------------------------------------------------------------------------
+def test_catch_angle_must_leave_hysteresis_below_the_fall_limit():
+    text = SWING_SIM.read_text().replace("catch_angle: 0.4 ", "catch_angle: 0.6 ")
+    with pytest.raises(ConfigError, match=r"controller\.swing_up\.catch_angle: must be smaller than limits\.pendulum_angle"):
+        parse_config(text)
+
+
+def test_unknown_on_fall_is_refused():
+    text = SWING_SIM.read_text().replace("on_fall: swing_up", "on_fall: pray")
+    with pytest.raises(ConfigError, match=r"controller\.swing_up\.on_fall"):
+        parse_config(text)
+
+
+def test_design_and_simulate_warn_when_the_upright_is_out_of_reach(tmp_path):
+    path = tmp_path / "table1.yaml"
+    path.write_text(SWING_SIM.read_text().replace("pendulum_damping: 0.00005", "pendulum_damping: 0.0005"))
+    design = cli("design", "--config", str(path))
+    assert design.returncode == 0 and "warning: swing-up cannot reach the upright" in design.stdout
+    sim = cli("simulate", "--config", str(path), "--duration", "3", "--json")
+    assert sim.returncode == 0 and "warning: swing-up cannot reach the upright" in sim.stderr
+    ok = cli("design", "--config", str(SWING_SIM))
+    assert "reaches the upright energy after" in ok.stdout and "warning" not in ok.stdout
+
+
+# ----- the whole swing-up in simulate --------------------------------------------------------
+def test_simulate_swings_up_from_hanging_and_reports_it(swing_config):
+    result = run_simulation(swing_config, duration=6.0)
+    assert result["swing_up"] and result["catches"] == 1 and result["falls"] == 0
+    assert 0.5 < result["swing_up_s"] < 5.0
+    assert result["final_state"] == "stopped" and result["fault"] is None and not result["fell"]
+
+
+def test_device_side_voltage_and_arm_stay_within_limits_and_the_pendulum_balances(swing_config):
+    config = with_sim_driver(swing_config)
+    session, rows = run_probed(config, 6.0)
+    limits = config.limits
+    assert max(abs(r[4]) for r in rows) <= limits.voltage           # what the amplifier received
+    assert max(abs(r[2]) for r in rows) < limits.arm_angle
+    states = [r[1] for r in rows]
+    assert states[0] is State.SWINGING_UP and State.BALANCING in states
+    assert all(abs(r[3]) < 0.05 for r in rows if r[0] >= 4.0)     # balanced from 4 s on
+    assert session.driver.output_voltage == 0.0 and session.loop.final_u_confirmed  # the last word is 0 V
+
+
+def test_catch_is_bumpless_the_observer_starts_from_the_swing_estimates(swing_config):
+    _, rows = run_probed(with_sim_driver(swing_config), 4.0)
+    first = next(i for i, r in enumerate(rows) if r[1] is State.BALANCING)
+    for r in rows[first - 1:first + 3]:  # the estimates either side of the catch track the truth
+        assert abs(r[7] - r[5]) < 0.5 and abs(r[8] - r[6]) < 0.5, r
+    for k in (7, 8):  # across the hand-over the estimate moves as the truth does, not by a jump
+        jump = rows[first][k] - rows[first - 1][k]
+        true_change = rows[first][k - 2] - rows[first - 1][k - 2]
+        assert abs(jump - true_change) < 0.3, (k, jump, true_change)
+
+
+def test_a_push_knocks_it_over_and_it_is_balanced_again(swing_config):
+    config = with_sim(with_sim_driver(swing_config), pushes=(PushConfig(at=4.5, torque=0.02, duration=0.1),))
+    session, rows = run_probed(config, 12.0)
+    sup = session.loop.supervisor
+    assert sup.falls >= 1 and sup.catches >= 2 and not sup.latched
+    assert any(abs(r[3]) > config.limits.pendulum_angle for r in rows if r[0] > 4.5)  # it really fell
+    assert all(abs(r[3]) < 0.05 for r in rows if r[0] >= 10.0)                        # and is back up
+    assert max(abs(r[4]) for r in rows) <= config.limits.voltage
+
+
+def test_push_torque_reaches_the_pendulum_only_while_it_lasts(swing_config):
+    upright = with_sim_driver(swing_config, initial_state=(0.0, 0.0, 0.0, 0.0))
+    from hal import DriverContext, create_driver
+
+    def final_beta_rate(pushes):
+        clock = VirtualClock()
+        sim = dataclasses.replace(upright.driver.settings, pushes=pushes, friction=None)
+        d = create_driver("sim", sim, DriverContext(clock=clock.now, voltage_limit=10.0, period_s=0.005))
+        with d:
+            for _ in range(20):
+                clock.sleep_until(clock.now() + 0.005)
+                d.read()
+            return d.ground_truth()[3]
+
+    assert final_beta_rate(()) == 0.0
+    pushed = final_beta_rate((PushConfig(at=0.0, torque=0.001, duration=0.05),))
+    later = final_beta_rate((PushConfig(at=1.0, torque=0.001, duration=0.05),))
+    assert pushed != 0.0 and later == 0.0
+
+
+def test_pushes_on_the_linear_plant_are_refused(swing_config):
+    config = with_sim(with_sim_driver(swing_config, dynamics="linear"),
+                      pushes=(PushConfig(at=1.0, torque=0.01, duration=0.1),))
+    with pytest.raises(DriverConfigError, match=r"driver\.sim\.pushes"):
+        run_simulation(config, duration=1.0)
+
+
+def test_on_fall_wait_does_not_pump_again(swing_config):
+    swing = dataclasses.replace(swing_config.controller.swing_up, on_fall="wait")
+    config = dataclasses.replace(swing_config, controller=dataclasses.replace(swing_config.controller, swing_up=swing))
+    config = with_sim(with_sim_driver(config), pushes=(PushConfig(at=4.5, torque=0.02, duration=0.1),))
+    session, rows = run_probed(config, 9.0)
+    after = [r for r in rows if r[0] > 4.6]
+    assert session.loop.supervisor.falls == 1
+    assert State.SWINGING_UP not in {r[1] for r in after}
+    fault_at = next(r[0] for r in after if r[1] is State.FAULT)
+    assert all(r[4] == 0.0 for r in after if r[0] >= fault_at)  # 0 V from the fall on
+
+
+# ----- the supervisor's rules ----------------------------------------------------------------
+def _supervisor(limits, **swing):
+    return Supervisor(limits, 0.005, swing_up=SwingUpConfig(**swing))
+
+
+def _feed(sup, t0, seconds, reading, u=0.0):
+    t = t0
+    for k in range(int(round(seconds / 0.005))):
+        a, b = reading(t)
+        sup.observe(t, a, b, u)
+        t = t0 + (k + 1) * 0.005
+    return t
+
+
+def _ramp(sup, t, start, end, ticks, u=1.0):
+    """Readings moving evenly from `start` to `end` (alpha, beta) over `ticks` ticks."""
+    for k in range(1, ticks + 1):
+        f = k / ticks
+        sup.observe(t, start[0] + f * (end[0] - start[0]), start[1] + f * (end[1] - start[1]), u)
+        t += 0.005
+    return t
+
+
+def test_a_restart_under_a_swinging_pendulum_does_not_lunge(swing_config):
+    sup = _supervisor(swing_config.limits)
+    swinging = lambda t: (0.0, math.pi + 0.5 * math.sin(10.7 * t))  # noqa: E731 - a free swing, 0.5 rad
+    t = _feed(sup, 0.0, 3.0, swinging)
+    assert sup.state is State.WAITING and sup.output(t, 5.0) == 0.0
+    t = _feed(sup, t, 0.45, lambda _t: (0.0, math.pi - 0.02))
+    assert sup.state is State.WAITING  # still, but not yet for engage_hold
+    _feed(sup, t, 0.1, lambda _t: (0.0, math.pi - 0.02))
+    assert sup.state is State.SWINGING_UP and sup.output(t, 5.0) == 5.0
+
+
+def test_arm_limit_while_pumping_latches_and_cuts_the_voltage_that_tick(swing_config):
+    sup = _supervisor(swing_config.limits)
+    t = _feed(sup, 0.0, 0.6, lambda _t: (0.0, math.pi))
+    assert sup.state is State.SWINGING_UP
+    limit = swing_config.limits.arm_angle
+    t = _ramp(sup, t, (0.0, math.pi), (limit, math.pi - 1.0), 20, u=3.0)
+    assert sup.state is State.SWINGING_UP
+    sup.observe(t, limit + 0.01, math.pi - 1.05, 3.0)
+    assert sup.state is State.FAULT and sup.latched and sup.output(t, 3.0) == 0.0
+    assert sup.latest.kind is FaultKind.ARM_LIMIT and sup.exit_code == 4
+
+
+def test_too_many_swing_ups_a_minute_latch_a_fault(swing_config):
+    sup = _supervisor(swing_config.limits, max_attempts_per_minute=3)
+    t = _feed(sup, 0.0, 0.6, lambda _t: (0.0, math.pi))
+    for _ in range(3):  # caught, then fallen: each fall starts another swing-up at once
+        assert sup.state is State.SWINGING_UP
+        t = _ramp(sup, t, (0.0, math.pi), (0.0, 0.1), 20)
+        assert sup.state is State.BALANCING
+        t = _ramp(sup, t, (0.0, 0.1), (0.0, 0.65), 5)
+        t = _ramp(sup, t, (0.0, 0.65), (0.0, math.pi), 20)
+    assert sup.catches == 3 and sup.falls == 3
+    assert sup.state is State.FAULT and sup.latched and sup.latest.kind is FaultKind.SWING_UP_ATTEMPTS
+    assert "max_attempts_per_minute 3" in sup.latest.reason and sup.output(t, 2.0) == 0.0
+
+
+def test_a_frozen_pendulum_count_while_pumping_is_a_fault(swing_config):
+    sup = _supervisor(swing_config.limits)
+    t = _feed(sup, 0.0, 0.6, lambda _t: (0.0, math.pi))
+    assert sup.state is State.SWINGING_UP
+    moving_arm = lambda t: (0.3 * math.sin(5 * t), math.pi - 0.01)  # noqa: E731 - the pendulum count never changes
+    _feed(sup, t, swing_config.limits.frozen_time + 0.05, moving_arm, u=4.0)
+    assert sup.state is State.FAULT and sup.latest.kind is FaultKind.FROZEN_ENCODER
+
+
+# ----- the daemon, in real time -------------------------------------------------------------
+def test_start_swings_up_with_no_hand_in_real_time(tmp_path):
+    cfg = write_config(tmp_path, extra_sim={"initial_state": [0, math.pi, 0, 0], "held_until": 0,
+                                            "friction": {"arm_coulomb": 0.003}, "amplifier": {"deadband": 0.65}})
+    import yaml
+    data = yaml.safe_load(cfg.read_text())
+    swing = load_config(SWING_SIM)
+    data["plant"]["pendulum_damping"] = swing.plant.pendulum_damping
+    data["controller"]["swing_up"] = dataclasses.asdict(swing.controller.swing_up)
+    data["controller"]["compensation"] = {"deadband": 0.65, "coulomb": 0.6}
+    data["reference"]["steps"] = []
+    cfg.write_text(yaml.safe_dump(data))
+    proc = cli("start", "--config", str(cfg), "--duration", "5")
+    assert proc.returncode == 0, proc.stderr
+    rows = telemetry(tmp_path)
+    event = stopped_event(proc.stderr)
+    assert len(rows) == event["ticks"] == event["telemetry_rows"]
+    states = [r["state"] for r in rows]
+    assert states[0] in ("waiting_upright", "swinging_up") and "swinging_up" in states and "balancing" in states
+    assert rows[-1]["state"] == "stopped" and float(rows[-1]["u"]) == 0.0
+    assert max(abs(float(r["u"])) for r in rows) <= 10.0
