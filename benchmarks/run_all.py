@@ -31,6 +31,8 @@ SHORT = {
     "friction_compensation": ["benchmarks/friction_compensation.py"],
     "robustness_speed": ["benchmarks/robustness_speed.py"],
     "identify_sim": ["benchmarks/identify_sim.py", "--trials", "5"],
+    "swing_up": ["benchmarks/swing_up.py"],
+    "shaping": ["benchmarks/shaping.py"],
 }
 LONG = {
     "run_10min": ["benchmarks/soak.py", "--seconds", "600"],
@@ -219,6 +221,37 @@ def render() -> str:
                          f"{cell(c['fault'] or 'none')} | {'yes' if c['meets_goal'] else 'no'} |")
         lines += ["", "Goal: max true error <= 0.01 rad, peak to peak < 0.02 rad, max |beta| no worse than the "
                   "ideal plant's.", ""]
+    rec = load("swing_up")
+    if rec:
+        r = rec["result"]
+        lines += ["## Swing-up and recovery on realistic rigs (issue 11)", "",
+                  f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+                  f"{r['trials']} rigs within +/-10 % of `{r['config']}` (seed {r['seed']}), hanging at rest: balanced "
+                  f"({r['criteria']['balanced']}) within {r['criteria']['swing_up_within_s']:g} s, |u| and the arm within "
+                  f"limits, in {r['swing_up_goal_met']} of {r['trials']}; balanced again within "
+                  f"{r['criteria']['recover_within_s']:g} s of a push in {r['recovered_after_push']} of {r['trials']}. "
+                  f"Goal (19 of 20, and every push): {'met' if r['meets_goal'] else 'not met'}.", "",
+                  "| | min | median | p95 | max |", "|---|---|---|---|---|"]
+        for label, key in (("first catch (s)", "catch_s"), ("balanced from (s)", "balanced_at_s"),
+                           ("arm travel (rad)", "arm_travel_rad"), ("back up after the push (s)", "recovery_s")):
+            d = r[key]
+            lines.append(f"| {label} | {d['min']} | {d['p50']} | {d['p95']} | {d['max']} |")
+        lines.append("")
+    rec = load("shaping")
+    if rec:
+        r = rec["result"]
+        lines += ["## A full-turn move, shaped (issue 11)", "", f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+                  "| case | 2-98 % (s) | max \\|beta\\| (rad) | max \\|u\\| (V) | error 4 s after (rad) | fault | goal met |",
+                  "|---|---|---|---|---|---|---|"]
+        for name, c in r["cases"].items():
+            lines.append(f"| {name} | {c['t_2_98_s'] if c['t_2_98_s'] is not None else '-'} | {c['max_abs_beta_rad']} | "
+                         f"{c['max_abs_u_v']} | {c['final_error_rad']} | {cell(c['fault'] or 'none')} | "
+                         f"{'yes' if c['meets_goal'] else 'no'} |")
+        g = r["shipped_on_rigs"]
+        lines += ["", f"Goal: 2-98 % <= {r['goal']['t_2_98_s']} s, max |beta| < {r['goal']['max_abs_beta_rad']} rad, "
+                  f"|u| <= {r['goal']['voltage']:g} V, final error <= {r['goal']['final_error_rad']} rad. The shipped shaping "
+                  f"on {g['rigs']} rigs within +/-10 %: {g['meets_goal']} meet it (worst |beta| {g['max_abs_beta_rad_max']} rad, "
+                  f"worst final error {g['final_error_rad_max']} rad).", ""]
     for name, title in (("run_10min", "Ten minutes at 200 Hz (issues 3, 9)"),
                         ("soak_1h", "One-hour soak with a random disturbance and encoder noise (issues 5, 9)"),
                         ("run_10min_tolerant", "Ten minutes at 200 Hz, overrun fault after 50 late ticks in a row"),

@@ -109,6 +109,7 @@ def trial(base: Config, seed: int, index: int) -> dict[str, Any]:
     pumping = [r for r in rows if r[0] <= until]
     max_u = max(abs(r[3]) for r in rows)
     max_arm = max(abs(r[1]) for r in rows)
+    after_catch = [abs(r[2]) for r in rows if swing["catch_s"] is not None and r[0] >= swing["catch_s"]]
     swing_ok = (balanced_at is not None and balanced_at <= SWING_GOAL_S + 1e-9 and max_u <= limits.voltage
                 and max_arm < limits.arm_angle and swing["fault"] is None)
 
@@ -129,6 +130,7 @@ def trial(base: Config, seed: int, index: int) -> dict[str, Any]:
         "catch_s": swing["catch_s"], "balanced_at_s": balanced_at, "catches": swing["catches"],
         "arm_travel_rad": round(max(abs(r[1]) for r in pumping), 3), "max_abs_arm_rad": round(max_arm, 3),
         "max_abs_u_v": round(max_u, 3), "fault": swing["fault"], "swing_up_goal_met": swing_ok,
+        "max_abs_beta_after_catch": round(max(after_catch), 3) if after_catch else None,
         "push": {"knocked_over": knocked, "balanced_again_after_push_s": recovered_s, "falls": pushed["falls"],
                  "max_abs_u_v": round(p_max_u, 3), "max_abs_arm_rad": round(p_max_arm, 3),
                  "fault": pushed["fault"], "goal_met": push_ok},

@@ -56,6 +56,14 @@ def _parser() -> argparse.ArgumentParser:
         if name == "status":
             c.add_argument("--json", action="store_true", help="print the status as one JSON object")
 
+    mv = sub.add_parser("move", help="ask the running daemon to move the arm (shaped as configured)")
+    mv.add_argument("angle", type=_finite_float, metavar="ANGLE",
+                    help="the arm angle to go to, rad, absolute (refused unless balancing, or beyond "
+                         "limits.arm_angle minus 0.25 rad)")
+    where = mv.add_mutually_exclusive_group()
+    where.add_argument("--socket", help=f"the daemon's control socket (default {DEFAULT_SOCKET})")
+    where.add_argument("--config", help="use this config file's control.socket")
+
     so = sub.add_parser("safe-off", help="open the configured driver, write 0 V, close")
     so.add_argument("--config", required=True, help="the YAML config whose driver to zero")
 
@@ -83,6 +91,16 @@ def _positive_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
     if not (v > 0 and v < float("inf")):
         raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return v
+
+
+def _finite_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if v != v or v in (float("inf"), float("-inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
     return v
 
 
@@ -121,7 +139,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except UsageError as exc:
         print(f"rip-daemon: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    quiet = args.command in ("design", "simulate", "status", "stop", "plot", "robustness")
+    quiet = args.command in ("design", "simulate", "status", "stop", "move", "plot", "robustness")
     configure_logging(logging.WARNING if quiet else logging.INFO)
     try:
         return _dispatch(args)
@@ -186,7 +204,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             return EXIT_USAGE
         print(summary_text(result))
         return result.exit_code
-    if cmd in ("stop", "status"):
+    if cmd in ("stop", "status", "move"):
         return _talk(args)
     if cmd == "safe-off":
         from rip_daemon.service.oneshot import safe_off
@@ -231,7 +249,8 @@ def _talk(args: argparse.Namespace) -> int:
 
     path = _socket_of(args)
     try:
-        reply = request(path, {"cmd": args.command})
+        command = {"cmd": args.command, "angle": args.angle} if args.command == "move" else {"cmd": args.command}
+        reply = request(path, command)
     except NotRunningError as exc:
         how = ("" if args.socket or args.config else
                " (this is the default socket: point at another daemon with --socket PATH or --config FILE)")
@@ -241,10 +260,15 @@ def _talk(args: argparse.Namespace) -> int:
         print(f"rip-daemon: {exc}", file=sys.stderr)
         return EXIT_FAILURE
     if not reply.get("ok"):
-        print(f"rip-daemon: the daemon refused: {reply.get('error')}", file=sys.stderr)
+        print(f"rip-daemon: the daemon refused{' the move' if args.command == 'move' else ''}: {reply.get('error')}", file=sys.stderr)
         return EXIT_FAILURE
     if args.command == "stop":
         print("stop requested")
+        return 0
+    if args.command == "move":
+        print(f"moving to {reply['angle']:.4f} rad: starts in {reply['starts_in_s']:.2f} s, "
+              f"takes {reply['duration_s']:.2f} s (the pendulum leans first)" if reply["duration_s"] else
+              f"moving to {reply['angle']:.4f} rad (a raw step: reference.shaping is none)")
         return 0
     status = reply["status"]
     if args.json:

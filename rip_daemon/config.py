@@ -131,8 +131,20 @@ class LimitsConfig:
 
 
 @dataclass(frozen=True)
+class ShapingConfig:
+    """Each change of the target as a smooth rest-to-rest move with its nominal state and voltage
+    fed forward (rip_daemon/control/profiles.py, feedforward.py); `none`: raw steps, as the paper."""
+
+    kind: Literal["none", "min_jerk", "s_curve"] = "none"
+    max_velocity: float = field(default=7.0, metadata={"positive": True})        # rad/s of the arm
+    max_acceleration: float = field(default=10.0, metadata={"positive": True})   # rad/s^2
+    max_jerk: float = field(default=200.0, metadata={"positive": True})          # rad/s^3 (s_curve)
+
+
+@dataclass(frozen=True)
 class ReferenceConfig:
     steps: tuple[Step, ...] = ()
+    shaping: ShapingConfig = ShapingConfig()
 
 
 @dataclass(frozen=True)

@@ -49,6 +49,9 @@ def roboclaw_config(tmp_path, port: str):
     data["driver"]["roboclaw"]["port"] = port
     data["telemetry"] = {"path": str(tmp_path / "telemetry.csv")}
     data["control"] = {"socket": str(tmp_path / "control.sock")}
+    # These test the wire and 0 duty on every way out, not timing: this shared VM's overrun bursts
+    # would latch an unrelated overrun fault (see tests/daemon_helpers.py, which does the same).
+    data.setdefault("loop", {})["max_consecutive_overruns"] = 50
     path = tmp_path / "config.yaml"
     path.write_text(yaml.safe_dump(data))
     return path

@@ -3,7 +3,9 @@ for swing-up, an estimator under comparison) must offer, and nothing more."""
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import Optional, Protocol, runtime_checkable
+
+from rip_daemon.control.reference import Setpoint
 
 
 @runtime_checkable
@@ -12,7 +14,10 @@ class Controller(Protocol):
 
     `step` returns the voltage it wants (already saturated at the configured limit); with
     `enabled` false it returns 0 V but keeps its estimators tracking the plant; with
-    `swinging_up` (the supervisor's state `swinging_up`) it pumps, if it can, else returns 0 V. After each step
+    `swinging_up` (the supervisor's state `swinging_up`) it pumps, if it can, else returns 0 V.
+    Only when `reference.shaping` is on does the loop pass `nominal=` (a `Setpoint`: the planned
+    state and voltage along the move, which the law must track); a law that cannot is not run
+    with shaping. After each step
     the velocity estimates and whether the output saturated are readable as attributes; then
     `applied` tells it the voltage the motor really got (what the driver confirmed; when the
     driver could not say, the loop passes the last voltage it did confirm), which is what its
@@ -28,7 +33,7 @@ class Controller(Protocol):
         ...
 
     def step(self, alpha: float, beta: float, r: float, enabled: bool = True,
-             swinging_up: bool = False) -> float:
+             swinging_up: bool = False, nominal: Optional[Setpoint] = None) -> float:
         """One tick: estimate and compute the voltage; returns the voltage."""
         ...
 

@@ -8,7 +8,10 @@ is bumpless (no jump in the velocity estimates the LQR acts on).
 
 from __future__ import annotations
 
+from typing import Optional
+
 from rip_daemon.control.observer_lqr import ObserverLqrController
+from rip_daemon.control.reference import Setpoint
 from rip_daemon.control.swing_up import EnergyPump, SwingObserver
 
 
@@ -36,7 +39,7 @@ class SwingUpController:
         self.balance.reset(alpha, beta)
 
     def step(self, alpha: float, beta: float, r: float, enabled: bool = True,
-             swinging_up: bool = False) -> float:
+             swinging_up: bool = False, nominal: Optional[Setpoint] = None) -> float:
         rates = self.rates
         rates.correct(alpha, beta)
         if swinging_up:
@@ -51,7 +54,7 @@ class SwingUpController:
         if enabled and self._observer_stale:  # the catch: start the observer where the pendulum is
             self.balance.reset(alpha, beta, rates.alpha_dot, rates.beta_dot)
             self._observer_stale = False
-        u = self._commanded = self.balance.step(alpha, beta, r, enabled)
+        u = self._commanded = self.balance.step(alpha, beta, r, enabled, nominal=nominal)
         self.alpha_dot_hat, self.beta_dot_hat = self.balance.alpha_dot_hat, self.balance.beta_dot_hat
         self.saturated = self.balance.saturated
         return u

@@ -20,11 +20,13 @@ matrix products (benchmarks/controller_step.py measures both).
 from __future__ import annotations
 
 import math
+from typing import Optional
 
 from hal.base import clamp_voltage
 from rip_daemon.config import CompensationConfig
 from rip_daemon.control.compensation import Compensation
 from rip_daemon.control.design import Design
+from rip_daemon.control.reference import Setpoint
 
 
 class ObserverLqrController:
@@ -76,12 +78,13 @@ class ObserverLqrController:
         self.saturated = False
 
     def step(self, alpha: float, beta: float, r: float, enabled: bool = True,
-             swinging_up: bool = False) -> float:
+             swinging_up: bool = False, nominal: Optional[Setpoint] = None) -> float:
         """One tick: estimate the velocities and compute the saturated voltage.
 
         With `enabled` false the output is 0 V but the observer keeps tracking the plant, so
         the estimates are already converged when balancing engages. This law cannot pump:
-        asked to swing up (`swinging_up`), it outputs 0 V (`SwingUpController` can).
+        asked to swing up (`swinging_up`), it outputs 0 V (`SwingUpController` can). Along a
+        shaped move `nominal` is the planned state and voltage: u = u_n - K (x_hat - x_n).
         """
         enabled = enabled and not swinging_up
         ad_hat = self._eta1 + self._l11 * alpha + self._l12 * beta
@@ -89,8 +92,13 @@ class ObserverLqrController:
         if enabled:
             if not self._was_enabled:
                 self._z = 0.0
-            u_law = -(self._k1 * (alpha - r) + self._k2 * beta + self._k3 * ad_hat + self._k4 * bd_hat) \
-                - self._ki * self._z
+            if nominal is None:
+                u_law = -(self._k1 * (alpha - r) + self._k2 * beta + self._k3 * ad_hat + self._k4 * bd_hat) \
+                    - self._ki * self._z
+            else:
+                u_law = nominal.u - (self._k1 * (alpha - r) + self._k2 * (beta - nominal.beta)
+                                     + self._k3 * (ad_hat - nominal.alpha_dot)
+                                     + self._k4 * (bd_hat - nominal.beta_dot)) - self._ki * self._z
             u_raw = self._compensate(u_law, ad_hat) if self._compensate is not None else u_law
             u = clamp_voltage(u_raw, self._limit)
             self.saturated = u != u_raw

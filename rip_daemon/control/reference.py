@@ -1,9 +1,11 @@
-"""The reference schedule r(t) = sum of amplitude * step(t - at) (paper Section 4.1)."""
+"""The reference: the schedule r(t) = sum of amplitude * step(t - at) (paper Section 4.1), run-time
+moves, and optional shaping of each change into a smooth move with its nominal state fed forward."""
 
 from __future__ import annotations
 
 import bisect
 from dataclasses import dataclass, field
+from typing import Any, NamedTuple, Optional
 
 
 @dataclass(frozen=True)
@@ -37,3 +39,123 @@ class StepSchedule:
     def level_after(self, index: int) -> float:
         """r just after step `index` fired."""
         return self._levels[index]
+
+
+class Setpoint(NamedTuple):
+    """Where the plant should be now: the arm angle r and, along a shaped move, the nominal
+    pendulum angle, both rates and the voltage that keeps it there (all 0 at rest)."""
+
+    alpha: float
+    beta: float = 0.0
+    alpha_dot: float = 0.0
+    beta_dot: float = 0.0
+    u: float = 0.0
+
+
+class MovePlanner:
+    """Plans shaped moves of a given distance on the linear model, each distance once."""
+
+    def __init__(self, a: Any, b: Any, period_s: float, shaping: Any) -> None:
+        self._a, self._b, self._period, self._shaping = a, b, period_s, shaping
+        self._plans: dict[float, Any] = {}
+
+    def __call__(self, distance: float) -> Any:
+        """The `NominalMove` for `distance` rad (relative to where it starts)."""
+        plan = self._plans.get(distance)
+        if plan is None:
+            from rip_daemon.control.feedforward import plan as plan_move
+            from rip_daemon.control.profiles import min_jerk, s_curve
+
+            s, dt = self._shaping, self._period / FINE_STEPS
+            if s.kind == "min_jerk":
+                profile = min_jerk(distance, s.max_velocity, s.max_acceleration, dt)
+            else:
+                profile = s_curve(distance, s.max_velocity, s.max_acceleration, s.max_jerk, dt)
+            plan = self._plans[distance] = plan_move(self._a, self._b, *profile, dt, self._period)
+        return plan
+
+
+FINE_STEPS = 10  # profile samples per loop period, for the feedforward's integration
+BRING_BACK_RAD = 0.02  # engaging further than this from the reference's start moves the arm there first
+
+
+class Reference:
+    """The setpoint at each balancing tick, on reference time (0 when balancing engages).
+
+    The schedule's steps and run-time moves are segments (start, from, plan, to), played one
+    after the other: a change that arrives while a shaped move runs starts when that move ends.
+    Without shaping a segment is a raw step. The first run-time move ends the schedule (its later
+    steps no longer fire); after a fall, balancing restarts the schedule, or holds the last move's
+    target if there was one. With shaping, engaging with the arm away from where the reference
+    starts (a catch after a swing-up) first moves it there, shaped, and the schedule follows.
+    """
+
+    def __init__(self, schedule: StepSchedule, planner: Optional[MovePlanner] = None) -> None:
+        self.schedule = schedule
+        self._planner = planner
+        self._moved = False
+        self._segments: list[tuple[float, float, Any, float]] = []
+        self._starts: list[float] = []
+        self.engage()
+
+    @property
+    def shaped(self) -> bool:
+        return self._planner is not None
+
+    @property
+    def target(self) -> float:
+        """Where the arm ends once everything planned has run (rad)."""
+        return self._segments[-1][3] if self._segments else 0.0
+
+    def engage(self, alpha: Optional[float] = None) -> None:
+        """Balancing (re)starts with the arm at `alpha`: reference time restarts at 0."""
+        start_level = self.target if self._moved else 0.0
+        segments: list[tuple[float, float, Any, float]] = []
+        if self.shaped and alpha is not None and abs(alpha - start_level) > BRING_BACK_RAD:
+            segments.append(self._segment(0.0, alpha, start_level))
+        if self._moved:
+            self._set(segments or [(0.0, start_level, None, start_level)])
+            return
+        level = 0.0
+        for step in self.schedule.steps:
+            segments.append(self._segment(max(step.at, self._end(segments)), level, level + step.amplitude))
+            level += step.amplitude
+        self._set(segments)
+
+    def move_to(self, angle: float, now: float) -> tuple[float, float]:
+        """Plan a move to `angle` asked at reference time `now`; returns (start, duration) in s."""
+        self._moved = True
+        kept = [s for s in self._segments if s[0] <= now + 1e-9]  # the schedule's future steps go
+        segment = self._segment(max(now, self._end(kept)), kept[-1][3] if kept else 0.0, angle)
+        self._set(kept + [segment])
+        plan = segment[2]
+        return segment[0], plan.duration_s if plan is not None else 0.0
+
+    def __call__(self, t: float) -> Setpoint:
+        i = bisect.bisect_right(self._starts, t + 1e-9) - 1  # a tick on a start time sees it
+        if i < 0:
+            return Setpoint(0.0)
+        start, level, plan, to = self._segments[i]
+        if plan is None:
+            return Setpoint(to)
+        k = int(round((t - start) / plan.period_s))
+        if k >= len(plan.table):
+            return Setpoint(to)
+        a, b, ad, bd, u = plan.table[k]
+        return Setpoint(level + float(a), float(b), float(ad), float(bd), float(u))
+
+    def _segment(self, start: float, level: float, to: float) -> tuple[float, float, Any, float]:
+        distance = to - level
+        plan = self._planner(distance) if self._planner is not None and distance != 0.0 else None
+        return (start, level, plan, to)
+
+    @staticmethod
+    def _end(segments: list) -> float:
+        if not segments:
+            return 0.0
+        start, _level, plan, _to = segments[-1]
+        return start + (plan.duration_s if plan is not None else 0.0)
+
+    def _set(self, segments: list) -> None:
+        self._segments = segments
+        self._starts = [s[0] for s in segments]

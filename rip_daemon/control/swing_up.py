@@ -9,8 +9,9 @@ damping term aside), so the commanded arm-tip acceleration
 
 adds energy while E < 0 and takes it away above. The voltage that gives that acceleration comes
 from the nominal model (`FurutaDynamics.voltage_for`), plus the deadband and friction
-feedforward when configured, saturated at `limits.voltage`. Near the arm limit the law brakes
-at full acceleration so the arm stops before `BRAKE_FRACTION` of it.
+feedforward when configured, saturated at `limits.voltage`. When the arm, decelerating at
+`max_acceleration`, would not stop before `BRAKE_FRACTION` of the arm limit, the pump brakes
+with the full voltage instead (which decelerates it harder than that).
 """
 
 from __future__ import annotations
@@ -140,6 +141,10 @@ class EnergyPump:
     def __call__(self, alpha: float, beta: float, alpha_dot: float, beta_dot: float) -> float:
         """The voltage for this tick."""
         a = self.acceleration(alpha, beta, alpha_dot, beta_dot)
+        if self.braking:  # the stop was planned at max_acceleration; brake with all there is
+            self.saturated = True
+            self.feedforward = 0.0
+            return -math.copysign(self._limit, alpha_dot)
         u_law = self._model.voltage_for((alpha, beta, alpha_dot, beta_dot), a / self._arm_len)
         u_raw = self._compensate(u_law, alpha_dot) if self._compensate is not None else u_law
         u = clamp_voltage(u_raw, self._limit)

@@ -26,7 +26,8 @@ def status_text(status: dict[str, Any]) -> str:
         fault += " (latched: stop to clear)"
     return "\n".join([
         f"state {status['state']}  t {_num(status['t'], '.2f', 's')}  alpha {_angle(status['alpha'])}  "
-        f"beta {_angle(status['beta'])}  r {_angle(status['r'])}",
+        f"beta {_angle(status['beta'])}  r {_angle(status['r'])}"
+        + (f"  target {_angle(status['target'])}" if status.get("target") is not None else ""),
         f"u {u}  fault: {fault}",
         f"ticks {t['ticks']}  overruns {t['overruns']}  latency p50/p99/max "
         f"{_num(t['latency_us_p50'], '.0f', 'us')} / {_num(t['latency_us_p99'], '.0f', 'us')} / "

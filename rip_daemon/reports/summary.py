@@ -70,6 +70,7 @@ class RunSummary:
         self.max_abs_u = 0.0
         self._after_fault = False
         self._balanced = False
+        self._first_engagement_over = False
         self._fall_angle = fall_angle
         self.passed_fall_angle = False   # |beta| ever beyond limits.pendulum_angle, balancing or not
         self.x1_sq = self.x2_sq = self.u_abs = self.u_sq = 0.0
@@ -85,16 +86,19 @@ class RunSummary:
         """One tick; t_ref is the reference time (None while not balancing), fault: state is `fault`.
 
         max_abs_beta and passed_fall_angle count from the first balancing tick (a pendulum that
-        hangs or is being swung up has not fallen), max_abs_beta up to the first tick in `fault`.
+        hangs or is being swung up has not fallen); max_abs_beta and the step figures end with
+        the first engagement (the first tick that is no longer balancing, a fall's included).
         """
         self.ticks += 1
+        if self._balanced and not balancing:
+            self._first_engagement_over = True  # the step figures are those of the first engagement
         self._balanced = self._balanced or balancing
         if self._balanced and abs(beta) > self._fall_angle:
             self.passed_fall_angle = True
         if self._balanced and not self._after_fault:  # what a fallen pendulum does once the motor is off is not the controller's
             if abs(beta) > self.max_abs_beta and math.isfinite(beta):
                 self.max_abs_beta = abs(beta)
-            self._after_fault = fault
+            self._after_fault = fault or self._first_engagement_over
         if not math.isfinite(u):  # the device did not confirm a voltage: nothing to add up
             return
         if abs(u) > self.max_abs_u:
@@ -110,6 +114,8 @@ class RunSummary:
         self.x2_sq += beta * beta * T
         self.u_abs += abs(u) * T
         self.u_sq += u * u * T
+        if self._first_engagement_over:
+            return
         for w in self._windows:  # a handful of steps: a scan is cheaper than bookkeeping
             if w.at <= t_ref + 1e-9 < w.end:
                 w.add(t_ref, alpha, beta, self.band)

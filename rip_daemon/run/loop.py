@@ -16,7 +16,7 @@ from typing import Callable, Optional, Protocol, Sequence
 
 from hal import Driver, HalError, ReadingMissed, TruthSource
 from rip_daemon.control.interface import Controller
-from rip_daemon.control.reference import StepSchedule
+from rip_daemon.control.reference import Reference, StepSchedule
 from rip_daemon.reports.summary import RunSummary
 from rip_daemon.run.clock import Clock
 from rip_daemon.run.stats import Histogram
@@ -38,10 +38,13 @@ class ControlLoop:
                  supervisor: Supervisor, clock: Clock, period_s: float,
                  telemetry: Optional[TelemetryWriter] = None,
                  summary: Optional[RunSummary] = None, services: Sequence[Service] = (),
-                 on_overrun: Callable[[float, int], None] | None = None) -> None:
+                 on_overrun: Callable[[float, int], None] | None = None,
+                 reference: Optional[Reference] = None) -> None:
         self.driver = driver
         self.controller = controller
         self.schedule = schedule
+        self.reference = reference if reference is not None else Reference(schedule)
+        self._was_balancing = False
         self.supervisor = supervisor
         self.clock = clock
         self.period_s = period_s
@@ -67,6 +70,22 @@ class ControlLoop:
     def consecutive_late(self) -> int:
         """Late ticks in a row (what the systemd watchdog checks), as the supervisor counts them."""
         return self.supervisor.consecutive_late
+
+    def request_move(self, angle: float) -> tuple[Optional[str], float, float]:
+        """Move the arm to `angle` (rad, absolute), shaped as configured: (refusal or None, the
+        seconds until the arm starts moving, its duration). Asked between ticks (the socket's poll)."""
+        sup = self.supervisor
+        refusal = sup.move_refusal(angle)
+        if refusal is not None:
+            return refusal, 0.0, 0.0
+        now = self.t - sup.engaged_at if sup.engaged_at is not None else 0.0
+        start, duration = self.reference.move_to(angle, now)
+        return None, start - now, duration
+
+    @property
+    def target(self) -> Optional[float]:
+        """Where the arm ends once the planned moves have run (rad); None until balancing."""
+        return self.reference.target if self._was_balancing else None
 
     def request_stop(self, reason: str) -> None:
         """Ask the loop to end after the current tick (safe from signal handlers)."""
@@ -129,14 +148,22 @@ class ControlLoop:
         balancing = sup.state is State.BALANCING
         swinging_up = sup.state is State.SWINGING_UP
         t_ref = t - sup.engaged_at if balancing and sup.engaged_at is not None else None
-        r = self.schedule(t_ref) if t_ref is not None else 0.0
+        reference = self.reference
+        if balancing and not self._was_balancing:
+            reference.engage(alpha)  # reference time restarts at 0, from where the arm is
+        self._was_balancing = balancing
+        setpoint = reference(t_ref) if t_ref is not None else None
+        r = setpoint.alpha if setpoint is not None else 0.0
         u = 0.0
         stepped = math.isfinite(alpha) and math.isfinite(beta)  # a NaN must not reach the observer's state
         if stepped:
             if not self._observer_started:  # zero velocity estimates at the first reading
                 ctrl.reset(alpha, beta)
                 self._observer_started = True
-            u = ctrl.step(alpha, beta, r, enabled=balancing, swinging_up=swinging_up)
+            if setpoint is not None and reference.shaped:
+                u = ctrl.step(alpha, beta, r, enabled=balancing, swinging_up=swinging_up, nominal=setpoint)
+            else:
+                u = ctrl.step(alpha, beta, r, enabled=balancing, swinging_up=swinging_up)
         u = self._write(t, sup.output(t, u))  # what the motor really gets (NaN: unknown)
         if stepped:  # unknown (NaN): the last voltage the device confirmed is the best guess there is
             ctrl.applied(u if u == u else self.driver.last_written)

@@ -24,7 +24,7 @@ from rip_daemon.control.interface import Controller
 from rip_daemon.control.modes import SwingUpController
 from rip_daemon.control.observer_lqr import ObserverLqrController
 from rip_daemon.control.swing_up import EnergyPump, SwingObserver
-from rip_daemon.control.reference import StepSchedule
+from rip_daemon.control.reference import MovePlanner, Reference, StepSchedule
 from rip_daemon.errors import DesignError
 from rip_daemon.reports.summary import RunSummary
 from rip_daemon.run.clock import Clock
@@ -149,6 +149,8 @@ def build_session(config: Config, clock: Clock, *, engage_at_once: bool = False,
     context = DriverContext(clock=clock.now, voltage_limit=limit, period_s=config.period_s)
     driver = create_driver(config.driver.kind, config.driver.settings, context)
     schedule = StepSchedule(config.reference.steps)
+    shaping = config.reference.shaping
+    planner = MovePlanner(design.A, design.B, config.period_s, shaping) if shaping.kind != "none" else None
     supervisor = Supervisor(config.limits, config.period_s, engage_at_once=engage_at_once,
                             max_consecutive_overruns=config.loop.max_consecutive_overruns,
                             on_change=on_state_change, on_fault=on_fault,
@@ -168,5 +170,5 @@ def build_session(config: Config, clock: Clock, *, engage_at_once: bool = False,
                        clock=clock, period_s=config.period_s, telemetry=telemetry,
                        summary=RunSummary(schedule, config.period_s, window_end=summary_window_end,
                                           fall_angle=config.limits.pendulum_angle),
-                       services=services, on_overrun=on_overrun)
+                       services=services, on_overrun=on_overrun, reference=Reference(schedule, planner))
     return Session(config=config, design=design, loop=loop)

@@ -29,6 +29,7 @@ from rip_daemon.safety.pendulum_check import FrozenPendulumCheck
 
 _RATE_FILTER_S = 0.05  # time constant of the "held still" rate estimate
 _ATTEMPT_WINDOW_S = 60.0  # swing_up.max_attempts_per_minute counts the starts in this window
+MOVE_MARGIN_RAD = 0.25    # a run-time move must end this far inside limits.arm_angle (its overshoot)
 
 StateChange = Callable[[State, State, str], None]
 FaultSeen = Callable[[Fault], None]
@@ -200,6 +201,18 @@ class Supervisor:
             self.fault(t, FaultKind.NON_FINITE_OUTPUT, f"the controller asked for {u!r} V")
             return 0.0
         return u
+
+    def move_refusal(self, angle: float) -> Optional[str]:
+        """Why a run-time move to `angle` (rad) may not start now, or None when it may."""
+        if not math.isfinite(angle):
+            return f"the angle must be a finite number of radians, got {angle!r}"
+        if self.state is not State.BALANCING:
+            return f"moves are taken only while balancing; the daemon is {self.state}"
+        bound = self.limits.arm_angle - MOVE_MARGIN_RAD
+        if abs(angle) > bound:
+            return (f"|{angle:g}| rad is beyond limits.arm_angle {self.limits.arm_angle:g} minus a "
+                    f"{MOVE_MARGIN_RAD:g} rad margin ({bound:g} rad)")
+        return None
 
     def fault(self, t: float, kind: FaultKind, detail: str) -> State:
         """Enter `fault` (0 V from this tick on); a latched fault lasts until stop and keeps its

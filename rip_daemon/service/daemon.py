@@ -39,6 +39,7 @@ def status_of(loop: ControlLoop) -> dict[str, Any]:
         "beta": loop.beta,
         "u": loop.u,
         "r": loop.r,
+        "target": loop.target,
         "fault": sup.fault_reason,
         "fault_kind": sup.latest.kind.key if sup.latest is not None else None,
         "fault_latched": sup.latched,
@@ -55,6 +56,16 @@ def status_of(loop: ControlLoop) -> dict[str, Any]:
             "compute_us_p99": loop.compute.percentile(99),
         },
     })
+
+
+def move_reply(loop: ControlLoop, angle: float, log: Any) -> dict[str, Any]:
+    """Carry out a `move` request and say what happened (a refusal is an error reply)."""
+    refusal, starts_in, duration = loop.request_move(angle)
+    if refusal is not None:
+        log.info("move refused", angle=angle, reason=refusal)
+        return {"ok": False, "error": refusal}
+    log.info("move", angle=angle, starts_in_s=round(starts_in, 3), duration_s=round(duration, 3), target=loop.target)
+    return {"ok": True, "angle": angle, "starts_in_s": starts_in, "duration_s": duration}
 
 
 @dataclass
@@ -96,7 +107,8 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
 
     notifier = Notifier.from_environment()
     server = ControlServer(socket_path or config.control.socket, status=lambda: status_of(session.loop),
-                           stop=lambda why: session.loop.request_stop(why))
+                           stop=lambda why: session.loop.request_stop(why),
+                           move=lambda angle: move_reply(session.loop, angle, log))
     try:
         server.open()  # before the driver: a second daemon never touches the device
     except ControlSocketError as exc:

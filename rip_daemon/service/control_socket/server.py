@@ -4,7 +4,6 @@ bounded non-blocking work, every resource a client can consume capped by ServerL
 from __future__ import annotations
 
 import errno
-import json
 import os
 import select
 import socket
@@ -14,11 +13,10 @@ from typing import Any, Callable, Optional
 
 import structlog
 
-from hal.errors import first_line
 from rip_daemon.service.control_socket.errors import AlreadyRunningError, SocketPathError, os_reason
 from rip_daemon.service.control_socket.stale import already_running_text, remove_stale_socket
-from rip_daemon.service.control_socket.wire import (COMMANDS, MAX_REQUEST_BYTES, STOP_REASON,
-                                                    JsonObject, encode, error_reply)
+from rip_daemon.service.control_socket.commands import Commands
+from rip_daemon.service.control_socket.wire import MAX_REQUEST_BYTES, JsonObject, encode, error_reply
 
 SOCKET_MODE = 0o660
 DIR_MODE = 0o750
@@ -69,11 +67,11 @@ class ControlServer:
     """The daemon's end of the control socket, polled by the loop once per tick."""
 
     def __init__(self, path: str, status: Callable[[], JsonObject], stop: Callable[[str], None], *,
+                 move: Optional[Callable[[float], JsonObject]] = None,
                  limits: ServerLimits = ServerLimits(), now: Callable[[], float] = time.monotonic,
                  backlog: int = 8) -> None:
         self.path = path
-        self._status = status
-        self._stop = stop
+        self._commands = Commands(status, stop, move, log_once=self._log_once)
         self.limits = limits
         self._now = now
         self._backlog = backlog
@@ -282,44 +280,10 @@ class ControlServer:
         if len(text) > self.limits.max_request_bytes:
             self._refuse(client, f"request too long (limit {self.limits.max_request_bytes} bytes per line)")
             return
-        reply = self._dispatch(text)
+        reply = self._commands.dispatch(text)
         if not reply.get("ok"):
             self.counters["errors"] += 1
         self._queue(client, encode(reply))
-
-    def _dispatch(self, text: bytes) -> JsonObject:
-        """The reply to one request, as a dict; never raises."""
-        try:
-            request = json.loads(text)
-        except (ValueError, RecursionError) as exc:
-            return error_reply(f"malformed JSON: {first_line(exc, 200)}")
-        if not isinstance(request, dict):
-            return error_reply('a request must be a JSON object such as {"cmd": "status"}')
-        cmd = request.get("cmd")
-        if not isinstance(cmd, str):
-            return error_reply('missing "cmd": expected {"cmd": "status"} or {"cmd": "stop"}')
-        if cmd == "status":
-            return self._do_status()
-        if cmd == "stop":
-            return self._do_stop()
-        return error_reply(f"unknown command {cmd[:64]!r}; known commands: {', '.join(COMMANDS)}")
-
-    def _do_status(self) -> JsonObject:
-        """{"ok": true, "status": status()}, or an error reply if status() fails."""
-        try:
-            return {"ok": True, "status": self._status()}
-        except Exception as exc:  # a bug in status() must not reach the loop
-            self._log_once("status", "status() failed", error=first_line(exc, 200))
-            return error_reply(f"status failed: {type(exc).__name__}: {first_line(exc, 200)}")
-
-    def _do_stop(self) -> JsonObject:
-        """Ask the loop to stop, then acknowledge."""
-        try:
-            self._stop(STOP_REASON)
-        except Exception as exc:
-            self._log_once("stop", "stop() failed", error=first_line(exc, 200))
-            return error_reply(f"stop failed: {type(exc).__name__}: {first_line(exc, 200)}")
-        return {"ok": True}
 
     def _queue(self, client: _Client, data: bytes) -> None:
         """Append a reply; a client that lets max_output_bytes pile up unread is dropped."""

@@ -13,7 +13,7 @@ from rip_daemon.jsonable import plain
 MAX_REQUEST_BYTES = 4096
 MAX_REPLY_BYTES = 1 << 20          # what the client accepts before calling the reply broken
 STOP_REASON = "stop requested over the control socket"
-COMMANDS = ("status", "stop")
+COMMANDS = ("status", "stop", "move")
 
 JsonObject = dict[str, Any]
 

@@ -1,0 +1,191 @@
+"""Smooth large moves and run-time setpoints (issue 11 sections 2 and 3): the profiles, the
+feedforward, the reference's composition rules, the goal move on the realistic sim, and `move`
+through the real socket of a running daemon."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+
+
+import numpy as np
+import pytest
+
+from furuta import FurutaParameters
+from furuta.linear import linearise
+from rip_daemon.config import ShapingConfig, load_config, parse_config
+from rip_daemon.control.feedforward import plan
+from rip_daemon.control.profiles import min_jerk, s_curve
+from rip_daemon.control.reference import MovePlanner, Reference, Step, StepSchedule
+from rip_daemon.run.simulate import run_simulation
+from rip_daemon.safety.faults import State
+from rip_daemon.safety.supervisor import MOVE_MARGIN_RAD, Supervisor
+from rip_daemon.schema import ConfigError
+from tests.conftest import REPO
+from tests.daemon_helpers import cli, spawn, stopped_event, telemetry, wait_for_state, write_config
+
+sys.path.insert(0, str(REPO / "benchmarks"))
+import shaping as shaping_benchmark  # noqa: E402
+
+SHOW = REPO / "config" / "show-sim.yaml"
+T = 0.005
+
+
+# ----- profiles ------------------------------------------------------------------------------
+@pytest.mark.parametrize("distance", [2 * math.pi, -1.0, 0.2])
+def test_s_curve_respects_every_limit_and_ends_at_rest(distance):
+    dt = 1e-4
+    pos, vel, acc = s_curve(distance, 7.0, 10.0, 200.0, dt)
+    assert pos[0] == 0.0 and pos[-1] == pytest.approx(distance) and vel[-1] == 0.0 and acc[-1] == 0.0
+    assert np.max(np.abs(vel)) <= 7.0 + 1e-9 and np.max(np.abs(acc)) <= 10.0 + 1e-9
+    jerk = np.diff(acc) / dt
+    assert np.max(np.abs(jerk)) <= 200.0 * (1 + 1e-6)
+    # the samples are one motion: velocity is the derivative of position
+    assert np.max(np.abs(np.diff(pos) / dt - 0.5 * (vel[1:] + vel[:-1]))) < 1e-3
+    assert np.all(np.sign(vel[vel != 0]) == np.sign(distance))  # never backwards
+
+
+def test_min_jerk_keeps_its_peaks_within_the_limits():
+    pos, vel, acc = min_jerk(2 * math.pi, 7.0, 10.0, 1e-4)
+    assert pos[-1] == pytest.approx(2 * math.pi) and np.max(np.abs(vel)) <= 7.0 + 1e-9
+    assert np.max(np.abs(acc)) <= 10.0 + 1e-9
+    assert max(np.max(np.abs(vel)) / 7.0, np.max(np.abs(acc)) / 10.0) == pytest.approx(1.0, abs=1e-3)
+
+
+# ----- feedforward ---------------------------------------------------------------------------
+def test_the_nominal_move_obeys_both_rows_of_the_linear_model():
+    a, b = linearise(FurutaParameters())
+    dt = T / 10
+    move = plan(a, b, *s_curve(2 * math.pi, 7.0, 10.0, 200.0, dt), dt, T)
+    x = move.table[:, :4]
+    u = move.table[:, 4]
+    # central differences of the nominal state against x' = A x + B u, row by row
+    xdot = (x[2:] - x[:-2]) / (2 * T)
+    model = x[1:-1] @ a.T + np.outer(u[1:-1], b[:, 0])
+    scale = np.max(np.abs(xdot), axis=0)
+    assert np.max(np.abs(xdot - model), axis=0).max() / scale.max() < 0.02
+    # it starts and ends at rest, upright, at the two ends of the move
+    assert np.allclose(move.table[0], [0, 0, 0, 0, 0], atol=5e-3) and move.table[-1][0] == pytest.approx(2 * math.pi)
+    assert np.allclose(move.table[-1][1:], 0.0, atol=5e-3)
+    # the pendulum leans into the move before the arm starts: that is the lead
+    first_arm = np.flatnonzero(np.abs(x[:, 0]) > 1e-6)[0]
+    assert np.max(np.abs(x[:first_arm, 1])) > 0.01 and move.lead_s > 0.3
+    # the lean the arm's acceleration needs is about (L1 / g) alpha''
+    assert np.max(np.abs(x[:, 1])) == pytest.approx(FurutaParameters().arm_length / 9.8 * 10.0, rel=0.15)
+
+
+# ----- the reference's rules -------------------------------------------------------------------
+def _planner():
+    a, b = linearise(FurutaParameters())
+    return MovePlanner(a, b, T, ShapingConfig(kind="s_curve"))
+
+
+def test_unshaped_reference_is_the_paper_schedule(paper_config):
+    schedule = StepSchedule(paper_config.reference.steps)
+    reference = Reference(schedule)
+    for k in range(0, 8001, 7):
+        assert reference(k * T) == (schedule(k * T), 0.0, 0.0, 0.0, 0.0)
+
+
+def test_a_move_during_a_shaped_move_queues_after_it_and_ends_the_schedule():
+    steps = (Step(at=0.0, amplitude=1.0), Step(at=20.0, amplitude=1.0))
+    reference = Reference(StepSchedule(steps), _planner())
+    first_end = reference._end(reference._segments[:1])
+    start, duration = reference.move_to(-0.5, 0.3)
+    assert start == pytest.approx(first_end) and duration > 0
+    assert reference.target == -0.5
+    assert reference(25.0).alpha == -0.5  # the schedule's 20 s step no longer fires
+    assert reference(first_end - T).alpha == pytest.approx(1.0, abs=1e-3)  # the first move ran to its end
+
+
+def test_engaging_away_from_the_start_moves_there_first_and_a_re_engagement_holds_the_last_move():
+    reference = Reference(StepSchedule((Step(at=0.0, amplitude=0.5),)), _planner())
+    reference.engage(alpha=1.2)          # caught with the arm at 1.2 rad
+    assert reference(0.0).alpha == pytest.approx(1.2)
+    assert reference(30.0).alpha == pytest.approx(0.5)
+    reference.move_to(2.0, 1.0)
+    reference.engage(alpha=2.0)          # after a fall and a new catch at the move's target
+    assert reference(0.0).alpha == 2.0 and reference(40.0).alpha == 2.0
+
+
+def test_unknown_shaping_kind_is_refused():
+    text = SHOW.read_text().replace("kind: s_curve", "kind: bezier")
+    with pytest.raises(ConfigError, match=r"reference\.shaping\.kind"):
+        parse_config(text)
+
+
+# ----- the goal move, measured on the realistic sim ------------------------------------------
+def test_a_full_turn_meets_the_goal_on_the_realistic_sim():
+    base = load_config(SHOW)
+    result = shaping_benchmark.run_move(shaping_benchmark.move_config(base, base.reference.shaping))
+    assert result["fault"] is None
+    assert result["t_2_98_s"] <= 1.6 and result["max_abs_beta_rad"] < 0.1
+    assert result["max_abs_u_v"] <= 10.0 and result["final_error_rad"] <= 0.02
+
+
+def test_the_same_move_as_a_raw_step_falls():
+    base = load_config(SHOW)
+    result = shaping_benchmark.run_move(shaping_benchmark.move_config(base, ShapingConfig(kind="none")))
+    assert result["fault"] is not None and not result["meets_goal"]
+
+
+def test_shaping_none_leaves_the_paper_reproduction_alone(paper_config):
+    shaped_off = dataclasses.replace(paper_config, reference=dataclasses.replace(
+        paper_config.reference, shaping=ShapingConfig(kind="none", max_velocity=1.0)))
+    a, b = run_simulation(paper_config, duration=12.0), run_simulation(shaped_off, duration=12.0)
+    assert a["integrals"] == b["integrals"] and a["steps"] == b["steps"]
+
+
+def test_show_config_runs_the_whole_show(tmp_path):
+    result = run_simulation(load_config(SHOW), duration=60.0)
+    assert result["swing_up_s"] is not None and result["catches"] >= 2 and result["falls"] >= 1
+    assert result["final_state"] == "stopped" and result["fault"].startswith("fall")  # the push, and only that
+    assert [s["reached"] for s in result["steps"]] == [True] * 4
+
+
+# ----- move: the supervisor's rule, then a running daemon ----------------------------------------
+def test_moves_are_refused_unless_balancing_and_inside_the_arm_limit(paper_config):
+    sup = Supervisor(paper_config.limits, T)
+    assert "only while balancing" in sup.move_refusal(1.0)
+    sup = Supervisor(paper_config.limits, T, engage_at_once=True)
+    sup.observe(0.0, 0.0, 0.0, 0.0)
+    assert sup.state is State.BALANCING and sup.move_refusal(1.0) is None
+    bound = paper_config.limits.arm_angle - MOVE_MARGIN_RAD
+    assert sup.move_refusal(bound) is None and "beyond limits.arm_angle" in sup.move_refusal(-bound - 0.01)
+    assert "finite" in sup.move_refusal(math.nan)
+
+
+def test_move_cli_rejects_a_bad_angle_before_talking_to_anyone():
+    proc = cli("move", "north")
+    assert proc.returncode == 2 and "argument ANGLE: expected a number, got 'north'" in proc.stderr
+
+
+def test_move_over_the_socket_moves_the_running_daemon(tmp_path):
+    cfg = write_config(tmp_path, steps=[])
+    import yaml
+    data = yaml.safe_load(cfg.read_text())
+    data["reference"]["shaping"] = {"kind": "s_curve", "max_velocity": 7, "max_acceleration": 10, "max_jerk": 200}
+    data["limits"]["arm_angle"] = 4.0
+    cfg.write_text(yaml.safe_dump(data))
+    sock = tmp_path / "control.sock"
+    daemon = spawn("start", "--config", str(cfg), "--duration", "6")
+    try:
+        wait_for_state(sock, ("balancing",))
+        far = cli("move", "3.9", "--socket", str(sock))
+        assert far.returncode == 1 and "beyond limits.arm_angle 4 minus a 0.25 rad margin" in far.stderr
+        ok = cli("move", "1.5", "--socket", str(sock))
+        assert ok.returncode == 0 and ok.stdout.startswith("moving to 1.5000 rad"), ok.stderr
+        st = cli("status", "--json", "--socket", str(sock))
+        assert '"target": 1.5' in st.stdout
+        out, err = daemon.communicate(timeout=30)
+    finally:
+        if daemon.poll() is None:
+            daemon.kill()
+            daemon.wait()
+    assert daemon.returncode == 0, err
+    rows = telemetry(tmp_path)
+    assert len(rows) == stopped_event(err)["ticks"]
+    assert float(rows[-2]["r"]) == pytest.approx(1.5)
+    assert abs(float(rows[-2]["alpha_true"]) - 1.5) < 0.05  # the rig got there, not only the reference
+
