@@ -245,7 +245,8 @@ def render() -> str:
                   "|---|---|---|---|---|---|---|"]
         for name, c in r["cases"].items():
             lines.append(f"| {name} | {c['t_2_98_s'] if c['t_2_98_s'] is not None else '-'} | {c['max_abs_beta_rad']} | "
-                         f"{c['max_abs_u_v']} | {c['final_error_rad']} | {cell(c['fault'] or 'none')} | "
+                         f"{c['max_abs_u_v']} | {c['final_error_rad'] if c['final_error_rad'] is not None else '-'} | "
+                         f"{cell(c['fault'] or 'none')} | "
                          f"{'yes' if c['meets_goal'] else 'no'} |")
         g = r["shipped_on_rigs"]
         lines += ["", f"Goal: 2-98 % <= {r['goal']['t_2_98_s']} s, max |beta| < {r['goal']['max_abs_beta_rad']} rad, "

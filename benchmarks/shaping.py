@@ -5,7 +5,8 @@ damping 5e-5, integral action and compensation on), balancing upright at 0, one 
 t = 0 under each shaping, and the recommended one (the config's) also on 10 rigs within +/-10 %
 in every parameter. Per case: the time the true arm takes from 2 % to 98 % of the way, the
 largest true |beta|, the largest output the driver wrote (device side), the true arm's error 4 s
-after the move ends. Goal: 2-98 % in 1.6 s or less, max |beta| < 0.1 rad, |u| <= 10 V, ending
+after the move ends; all while balancing (a run that falls shows what led up to the fall, and no
+time or final error). Goal: 2-98 % in 1.6 s or less, max |beta| < 0.1 rad, |u| <= 10 V, ending
 within 0.02 rad. Lockstep sim, the daemon's own loop. Prints JSON.
 
     python benchmarks/shaping.py
@@ -32,6 +33,7 @@ from rip_daemon.control.reference import Step  # noqa: E402
 from rip_daemon.robustness.sampling import VARIED  # noqa: E402
 from rip_daemon.run.clock import VirtualClock  # noqa: E402
 from rip_daemon.run.session import build_session, default_controller, with_sim_driver  # noqa: E402
+from rip_daemon.safety.faults import State  # noqa: E402
 
 CONFIG = REPO / "config" / "show-sim.yaml"
 DISTANCE = 2.0 * math.pi
@@ -75,9 +77,12 @@ def run_move(config: Config, feedforward: bool = True) -> dict[str, Any]:
     rows: list[tuple[float, float, float, float]] = []
 
     class Probe:
+        """The device side, while balancing: what a run does after its fall is not the move's."""
+
         def poll(self, loop) -> None:
-            x = loop.driver.ground_truth()
-            rows.append((loop.t, x[0], x[1], loop.driver.output_voltage))
+            if loop.supervisor.state is State.BALANCING:
+                x = loop.driver.ground_truth()
+                rows.append((loop.t, x[0], x[1], loop.driver.output_voltage))
 
     factory = None if feedforward else (lambda design, limit: ProfileOnly(default_controller(config, design)))
     session = build_session(config, VirtualClock(), engage_at_once=True, services=[Probe()], controller_factory=factory)
@@ -93,11 +98,12 @@ def run_move(config: Config, feedforward: bool = True) -> dict[str, Any]:
     reached_2, reached_98 = np.flatnonzero(frac >= 0.02), np.flatnonzero(frac >= 0.98)
     t_2_98 = float(t[reached_98[0]] - t[reached_2[0]]) if len(reached_2) and len(reached_98) else None
     sup = session.loop.supervisor
+    finished = sup.first is None
     result = {
-        "t_2_98_s": round(t_2_98, 3) if t_2_98 is not None else None,
+        "t_2_98_s": round(t_2_98, 3) if t_2_98 is not None and finished else None,
         "max_abs_beta_rad": round(float(np.max(np.abs([math.remainder(r[2], 2 * math.pi) for r in rows]))), 4),
         "max_abs_u_v": round(max(abs(r[3]) for r in rows), 3),
-        "final_error_rad": round(float(abs(alpha[-1] - DISTANCE)), 4),
+        "final_error_rad": round(float(abs(alpha[-1] - DISTANCE)), 4) if finished else None,
         "planned_move_s": round(move_s, 3),
         "fault": sup.first_fault,
     }
@@ -139,7 +145,8 @@ def main() -> None:
             "t_2_98_s_max": max((r["t_2_98_s"] or math.inf) for r in rigs),
             "max_abs_beta_rad_max": max(r["max_abs_beta_rad"] for r in rigs),
             "max_abs_u_v_max": max(r["max_abs_u_v"] for r in rigs),
-            "final_error_rad_max": max(r["final_error_rad"] for r in rigs),
+            "final_error_rad_max": max((r["final_error_rad"] if r["final_error_rad"] is not None else math.inf)
+                                       for r in rigs),
             "runs": rigs,
         },
         "wall_s": round(time.perf_counter() - started, 1),

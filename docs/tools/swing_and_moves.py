@@ -59,13 +59,14 @@ def swing_up_figure(tmp_csv: Path) -> dict:
     states = data["state"]
     plt = pyplot("docs/tools/swing_and_moves.py")
     fig, axes = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
-    beta = np.unwrap(np.asarray(data["beta_true"]))
+    beta = np.remainder(np.asarray(data["beta_true"]) + np.pi, 2 * np.pi) - np.pi
     axes[0].plot(t, data["alpha_true"], label="alpha (arm, true)", color="tab:blue")
     axes[0].plot(t, data["r"], "--", label="r (reference)", color="black", lw=1)
     axes[0].set_ylabel("rad")
-    axes[1].plot(t, beta, label="beta (pendulum, true, unwrapped; 0 upright)", color="tab:red")
+    axes[1].plot(t, beta, label="beta (pendulum, true; 0 upright, +/-pi hanging)", color="tab:red")
     axes[1].set_ylabel("rad")
-    axes[2].plot(t, data["u"], label="u (voltage the driver confirmed)", color="tab:green", lw=0.8)
+    axes[2].plot(t, data["u"], label="u (the driver's output, with the deadband and friction feedforward)",
+                 color="tab:green", lw=0.8)
     for v in (config.limits.voltage, -config.limits.voltage):
         axes[2].axhline(v, color="grey", ls=":", lw=1)
     axes[2].set_ylabel("V")
@@ -76,7 +77,7 @@ def swing_up_figure(tmp_csv: Path) -> dict:
         ax.grid(alpha=0.3)
     push = config.driver.settings.pushes[0]
     axes[1].axvline(push.at, color="black", lw=1)
-    axes[1].annotate("push", (push.at, 0), xytext=(push.at + 0.5, -3), fontsize=8)
+    axes[1].annotate("push", (push.at, 0), xytext=(push.at + 0.5, -2.5), fontsize=8)
     handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in STATE_COLOURS.values()]
     fig.legend(handles, list(STATE_COLOURS), loc="lower center", ncol=4, fontsize=8, title="state (shading)")
     fig.suptitle(f"config/show-sim.yaml: swing-up, caught after {result['swing_up_s']:.2f} s; the paper's schedule, "
@@ -136,6 +137,11 @@ def shaped_move_figure() -> None:
     plt.close(fig)
 
 
+def cell(v) -> str:
+    """A table cell: '-' for None, pipes escaped."""
+    return "-" if v is None else str(v).replace("|", "\\|")
+
+
 def results_block(show: dict) -> str:
     swing = json.loads((BENCH / "swing_up.json").read_text())
     shape = json.loads((BENCH / "shaping.json").read_text())
@@ -154,9 +160,9 @@ def results_block(show: dict) -> str:
     lines += [md_table(["", "min", "median", "p95", "max"], rows), ""]
     fell = [r for r in s["runs"] if r["fault"]]
     lines += [f"Runs with a fall before they balanced: {len(fell)}"
-              + (" (" + "; ".join(f"rig {r['index']}: {r['fault']}" for r in fell) + ")" if fell else "") + ".", ""]
-    rows = [[name, c["t_2_98_s"] if c["t_2_98_s"] is not None else "-", c["max_abs_beta_rad"], c["max_abs_u_v"],
-             c["final_error_rad"], c["fault"] or "none", "yes" if c["meets_goal"] else "no"]
+              + (" (" + "; ".join(f"rig {r['index']}: {cell(r['fault'])}" for r in fell) + ")" if fell else "") + ".", ""]
+    rows = [[name, cell(c["t_2_98_s"]), c["max_abs_beta_rad"], c["max_abs_u_v"],
+             cell(c["final_error_rad"]), cell(c["fault"] or "none"), "yes" if c["meets_goal"] else "no"]
             for name, c in m["cases"].items()]
     lines += ["**A full turn (2 pi)**, goal: 2-98 % in 1.6 s or less, |beta| < 0.1 rad, |u| <= 10 V, within 0.02 rad:",
               "", md_table(["case", "2-98 % (s)", "max abs beta (rad)", "max abs u (V)", "error 4 s after (rad)",
