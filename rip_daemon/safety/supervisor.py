@@ -31,6 +31,22 @@ _RATE_FILTER_S = 0.05  # time constant of the "held still" rate estimate
 _ATTEMPT_WINDOW_S = 60.0  # swing_up.max_attempts_per_minute counts the starts in this window
 MOVE_MARGIN_RAD = 0.25    # a run-time move must end this far inside limits.arm_angle (its overshoot)
 
+class _Hold:
+    """How long a condition has held without a break, tick by tick."""
+
+    def __init__(self) -> None:
+        self.since: Optional[float] = None
+
+    def held(self, t: float, ok: bool, needed: float) -> bool:
+        """Report this tick's condition; True once it has held for `needed` seconds."""
+        if not ok:
+            self.since = None
+            return False
+        if self.since is None:
+            self.since = t
+        return t - self.since >= needed - 1e-9
+
+
 StateChange = Callable[[State, State, str], None]
 FaultSeen = Callable[[Fault], None]
 
@@ -63,8 +79,8 @@ class Supervisor:
         self._prev: tuple[float, float] | None = None
         self._rate_a = 0.0
         self._rate_b = 0.0
-        self._upright_since: Optional[float] = None
-        self._hanging_since: Optional[float] = None
+        self._upright = _Hold()   # upright and still, for engaging by hand
+        self._hanging = _Hold()   # hanging and still, for starting a swing-up
         self._fault_until = 0.0
         self._beta_still_since = 0.0
         self._alpha_still_since = 0.0
@@ -128,7 +144,7 @@ class Supervisor:
         if self.state is State.FAULT:
             if not self.latched and t >= self._fault_until:
                 self._change(State.WAITING, "fall hold-off over")
-                self._upright_since = None
+                self._upright.since = self._hanging.since = None
             return self.state
         if self.state is State.WAITING:
             if self._swing_allowed and self._may_start_swing(t, alpha, beta):
@@ -259,7 +275,7 @@ class Supervisor:
                               f"(controller.swing_up.max_attempts_per_minute {allowed})")
         starts.append(t)
         self._beta_still_since = self._alpha_still_since = t
-        self._upright_since = None
+        self._upright.since = None
         self._change(State.SWINGING_UP, why)
         return self.state
 
@@ -272,13 +288,7 @@ class Supervisor:
         if self._engage_at_once:
             self._engage_at_once = not hanging
             return hanging
-        still = max(abs(self._rate_a), abs(self._rate_b)) < lim.engage_still_rate
-        if not (hanging and still):
-            self._hanging_since = None
-            return False
-        if self._hanging_since is None:
-            self._hanging_since = t
-        return t - self._hanging_since >= self.engage_hold - 1e-9
+        return self._hanging.held(t, hanging and self._still(), self.engage_hold)
 
     def _may_engage(self, t: float, alpha: float, beta: float) -> bool:
         lim = self.limits
@@ -286,15 +296,13 @@ class Supervisor:
             self._engage_at_once = False
             return abs(beta) <= lim.pendulum_angle and abs(alpha) < lim.arm_angle
         upright = abs(beta) < lim.engage_angle and abs(alpha) < lim.arm_angle
-        still = max(abs(self._rate_a), abs(self._rate_b)) < lim.engage_still_rate
         if self.engage_hold == 0.0:
             return upright
-        if not (upright and still):
-            self._upright_since = None
-            return False
-        if self._upright_since is None:
-            self._upright_since = t
-        return t - self._upright_since >= self.engage_hold - 1e-9
+        return self._upright.held(t, upright and self._still(), self.engage_hold)
+
+    def _still(self) -> bool:
+        """Both rates under limits.engage_still_rate: the pendulum is "held nearly still"."""
+        return max(abs(self._rate_a), abs(self._rate_b)) < self.limits.engage_still_rate
 
     def _update_still(self, da: float, db: float) -> None:
         w = self.period_s / (_RATE_FILTER_S + self.period_s)
