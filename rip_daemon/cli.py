@@ -75,6 +75,8 @@ def _parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plot", help="draw a run's telemetry CSV to PNG")
     pl.add_argument("csv", metavar="RUN.csv", help="a telemetry CSV written by start or simulate --telemetry")
     pl.add_argument("-o", "--output", metavar="OUT.png", help="the PNG to write (default: RUN.png beside the CSV)")
+    pl.add_argument("--config", metavar="FILE", help="the config of the run: adds its K, observer poles and "
+                                                     "voltage limit to the figure")
 
     from rip_daemon.identify.command import add_parser as add_identify
     from rip_daemon.robustness.command import add_parser as add_robustness
@@ -230,7 +232,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     if cmd == "plot":
         from rip_daemon.reports.plot import plot_run
 
-        print(plot_run(args.csv, args.output))
+        print(plot_run(args.csv, args.output, load_config(args.config) if args.config else None))
         return 0
     raise UsageError(f"unknown command {cmd}")
 

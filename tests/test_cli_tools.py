@@ -80,3 +80,35 @@ def test_status_text_is_rounded_with_units_and_survives_nulls():
                            "timing": dict(timing, latency_us_p50=None)})
     assert "alpha unknown" in latched and "u unknown (not confirmed by the device)" in latched
     assert "(latched: stop to clear)" in latched and "p50/p99/max unknown" in latched
+
+
+def test_plot_with_the_config_titles_its_gains_and_draws_a_swing_up(tmp_path):
+    from rip_daemon.config import load_config
+    from rip_daemon.reports.plot import run_title
+    from rip_daemon.run.session import design_from_config
+    from tests.conftest import REPO
+
+    show = REPO / "config" / "swing-up-sim.yaml"
+    csv_path = tmp_path / "swing.csv"
+    assert cli("simulate", "--config", str(show), "--duration", "4", "--telemetry", str(csv_path)).returncode == 0
+    assert "swinging_up" in csv_path.read_text()
+    out = tmp_path / "swing.png"
+    proc = cli("plot", str(csv_path), "-o", str(out), "--config", str(show))
+    assert proc.returncode == 0, proc.stderr
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    config = load_config(show)
+    k = design_from_config(config).K.ravel()
+    title = run_title(str(csv_path), config, design_from_config(config))
+    assert "swing-up-sim.yaml" in title and f"{k[0]:.3g}" in title and "-22" in title and "-24" in title
+    assert "give --config" in run_title(str(csv_path))
+
+
+def test_plot_draws_a_wrapping_pendulum_without_the_square_wave():
+    import math
+
+    from rip_daemon.reports.plot import _wrapped
+
+    hanging = [math.pi - 0.01, math.pi + 0.01, math.pi - 0.01, 0.5]  # across the +/-pi seam and back
+    drawn = _wrapped(hanging)
+    assert drawn[0] == math.pi - 0.01 and math.isnan(drawn[1]) and math.isnan(drawn[2])
+    assert drawn[3] == 0.5 and _wrapped([0.1, 0.2]) == [0.1, 0.2]

@@ -89,45 +89,105 @@ def require_folder(option: str, path: Optional[str]) -> None:
         raise UsageError(f"{option} {path}: its folder does not exist")
 
 
-def plot_run(csv_path: str, output: Optional[str] = None) -> str:
-    """Draw angles with the reference, velocities with their estimates, and the voltage."""
+STATE_COLOURS = {"waiting_upright": "#eeeeee", "swinging_up": "#f6d7a7", "fault": "#f4cccc"}  # balancing: none
+
+
+def _shade_states(ax: Any, t: list, states: list) -> None:
+    """Shade the spans spent waiting, swinging up or in a fault (balancing is left white)."""
+    start = 0
+    for i in range(1, len(states) + 1):
+        if i == len(states) or states[i] != states[start]:
+            colour = STATE_COLOURS.get(states[start])
+            if colour is not None:
+                ax.axvspan(t[start], t[min(i, len(t) - 1)], color=colour, lw=0, zorder=0)
+            start = i
+
+
+def _wrapped(values: list) -> list:
+    """Angles on [-pi, pi], with a gap (a NaN sample) where they wrap, so a fallen pendulum is not
+    drawn as a square wave between +pi and -pi."""
+    out: list = []
+    prev = math.nan
+    for v in values:
+        w = math.remainder(v, 2.0 * math.pi) if math.isfinite(v) else v
+        out.append(math.nan if abs(w - prev) > math.pi else w)
+        prev = w
+    return out
+
+
+def run_title(csv_path: str, config: Any = None, design: Any = None) -> str:
+    """The figure's title: the file, and with a config its name, K and the observer poles."""
+    if config is None or design is None:
+        return f"{Path(csv_path).name} (give --config FILE for its gains, poles and limits)"
+    k = ", ".join(f"{v:.3g}" for v in design.K.ravel())
+    poles = ", ".join(f"{p.real:.3g}" if abs(p.imag) < 1e-9 else f"{p.real:.3g}{p.imag:+.3g}j"
+                      for p in design.observer_poles)
+    return f"{Path(csv_path).name}: config {Path(config.source).name}, K = [{k}], observer poles {poles}"
+
+
+def plot_run(csv_path: str, output: Optional[str] = None, config: Any = None) -> str:
+    """Draw angles with the reference, velocities with their estimates (and, on the sim, the
+    estimation error), and the voltage with its limits; states shaded. `config` (optional, a
+    checked Config) adds its gains, poles and voltage limit."""
     try:
         data = read_telemetry(csv_path)
     except OSError as exc:
         raise UsageError(f"cannot read telemetry {csv_path}: {exc.strerror or exc}") from None
     if not data["t"]:
         raise UsageError(f"{csv_path} has a header but no rows: nothing to draw")
+    design = None
+    if config is not None:
+        from rip_daemon.run.session import design_from_config
+
+        design = design_from_config(config)
     plt = pyplot("plot")
     out = output or str(Path(csv_path).with_suffix(".png"))
     t = data["t"]
     truth = any(not math.isnan(v) for v in data.get("alpha_dot_true", []))
-    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    panels = 5 if truth else 4
+    fig, axes = plt.subplots(panels, 1, figsize=(9, 2.4 * panels + 1), sharex=True)
     ax = axes[0]
     ax.plot(t, data["r"], "k--", lw=1, label="r (reference)")
-    ax.plot(t, data["alpha"], lw=1.2, label="alpha (arm)")
+    ax.plot(t, data["alpha"], lw=1.2, label="alpha (arm, measured)")
     ax.set_ylabel("arm angle (rad)")
-    ax.legend(loc="best")
     ax = axes[1]
-    ax.plot(t, data["beta"], lw=1.2, color="tab:red", label="beta (pendulum)")
+    ax.plot(t, _wrapped(data["beta"]), lw=1.2, color="tab:red", label="beta (pendulum, measured; 0 upright)")
     ax.set_ylabel("pendulum angle (rad)")
-    ax.legend(loc="best")
     ax = axes[2]
     if truth:
-        ax.plot(t, data["alpha_dot_true"], lw=1, color="tab:blue", label="alpha_dot (true)")
-        ax.plot(t, data["beta_dot_true"], lw=1, color="tab:red", label="beta_dot (true)")
-    ax.plot(t, data["alpha_dot_hat"], "--", lw=1, color="tab:cyan", label="alpha_dot (observer)")
-    ax.plot(t, data["beta_dot_hat"], "--", lw=1, color="tab:orange", label="beta_dot (observer)")
+        ax.plot(t, data["alpha_dot_true"], lw=1.6, color="tab:blue", alpha=0.5, label="alpha_dot, true")
+        ax.plot(t, data["beta_dot_true"], lw=1.6, color="tab:red", alpha=0.5, label="beta_dot, true")
+    ax.plot(t, data["alpha_dot_hat"], ":", lw=1.2, color="navy", label="alpha_dot, estimated")
+    ax.plot(t, data["beta_dot_hat"], ":", lw=1.2, color="darkred", label="beta_dot, estimated")
     ax.set_ylabel("angular velocity (rad/s)")
-    ax.legend(loc="best", fontsize=8)
-    ax = axes[3]
-    ax.plot(t, data["u"], lw=1, color="tab:green", label="u (motor voltage)")
+    if truth:
+        ax = axes[3]
+        ax.plot(t, [h - v for h, v in zip(data["alpha_dot_hat"], data["alpha_dot_true"])], lw=1, color="navy",
+                label="alpha_dot estimated - true")
+        ax.plot(t, [h - v for h, v in zip(data["beta_dot_hat"], data["beta_dot_true"])], lw=1, color="darkred",
+                label="beta_dot estimated - true")
+        ax.set_ylabel("estimation error (rad/s)")
+    ax = axes[-1]
+    ax.plot(t, data["u"], lw=1, color="tab:green", label="u (the voltage the driver confirmed)")
+    if config is not None:
+        for v in (config.limits.voltage, -config.limits.voltage):
+            ax.axhline(v, color="grey", ls="--", lw=1)
+        ax.plot([], [], color="grey", ls="--", lw=1, label=f"limits.voltage +/-{config.limits.voltage:g} V")
     ax.set_ylabel("voltage (V)")
     ax.set_xlabel("t (s)")
-    ax.legend(loc="best")
+    states = data.get("state") or []
     for a in axes:
+        if states:
+            _shade_states(a, t, states)
         a.grid(True, alpha=0.3)
-    fig.suptitle(Path(csv_path).name)
-    fig.tight_layout()
+        a.legend(loc="upper right", fontsize=8)
+    seen = [s for s in STATE_COLOURS if s in set(states)]
+    if seen:
+        handles = [plt.Rectangle((0, 0), 1, 1, color=STATE_COLOURS[s]) for s in seen]
+        fig.legend(handles, seen, loc="lower center", ncol=len(seen), fontsize=8,
+                   title="shaded: state (white: balancing)")
+    fig.suptitle(run_title(csv_path, config, design), fontsize=9)
+    fig.tight_layout(rect=(0, 0.05 if seen else 0, 1, 0.97))
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
