@@ -55,6 +55,9 @@ def _parser() -> argparse.ArgumentParser:
         where.add_argument("--config", help="use this config file's control.socket")
         if name == "status":
             c.add_argument("--json", action="store_true", help="print the status as one JSON object")
+            c.add_argument("--watch", action="store_true",
+                           help="keep showing it: about 10 times a second on a terminal (needs the watch "
+                                "extra, rich), one line a second otherwise; Ctrl-C ends it (exit 0)")
 
     mv = sub.add_parser("move", help="ask the running daemon to move the arm (shaped as configured)")
     mv.add_argument("angle", type=_finite_float, metavar="ANGLE",
@@ -273,6 +276,10 @@ def _talk(args: argparse.Namespace) -> int:
               f"moving to {reply['angle']:.4f} rad (a raw step: reference.shaping is none)")
         return 0
     status = reply["status"]
+    if getattr(args, "watch", False):
+        from rip_daemon.reports.status_watch import watch
+
+        return watch(lambda: request(path, {"cmd": "status"})["status"], ControlSocketError)
     if args.json:
         print(json.dumps(status, indent=2))
     else:

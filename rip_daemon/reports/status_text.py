@@ -7,13 +7,15 @@ import math
 from typing import Any, Optional
 
 
-def _angle(value: Optional[float]) -> str:
+def angle_text(value: Optional[float]) -> str:
+    """rad and degrees, or "unknown" for a null."""
     if value is None:
         return "unknown"
     return f"{value:+.3f} rad ({math.degrees(value):+.1f} deg)"
 
 
-def _num(value: Optional[float], fmt: str, unit: str) -> str:
+def number_text(value: Optional[float], fmt: str, unit: str) -> str:
+    """A number with its unit, or "unknown" for a null."""
     return "unknown" if value is None else f"{format(value, fmt)} {unit}"
 
 
@@ -25,11 +27,11 @@ def status_text(status: dict[str, Any]) -> str:
     if status.get("fault_latched"):
         fault += " (latched: stop to clear)"
     return "\n".join([
-        f"state {status['state']}  t {_num(status['t'], '.2f', 's')}  alpha {_angle(status['alpha'])}  "
-        f"beta {_angle(status['beta'])}  r {_angle(status['r'])}"
-        + (f"  target {_angle(status['target'])}" if status.get("target") is not None else ""),
+        f"state {status['state']}  t {number_text(status['t'], '.2f', 's')}  alpha {angle_text(status['alpha'])}  "
+        f"beta {angle_text(status['beta'])}  r {angle_text(status['r'])}"
+        + (f"  target {angle_text(status['target'])}" if status.get("target") is not None else ""),
         f"u {u}  fault: {fault}",
         f"ticks {t['ticks']}  overruns {t['overruns']}  latency p50/p99/max "
-        f"{_num(t['latency_us_p50'], '.0f', 'us')} / {_num(t['latency_us_p99'], '.0f', 'us')} / "
-        f"{_num(t['latency_us_max'], '.0f', 'us')}",
+        f"{number_text(t['latency_us_p50'], '.0f', 'us')} / {number_text(t['latency_us_p99'], '.0f', 'us')} / "
+        f"{number_text(t['latency_us_max'], '.0f', 'us')}",
     ])

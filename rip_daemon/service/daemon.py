@@ -46,6 +46,9 @@ def status_of(loop: ControlLoop) -> dict[str, Any]:
         "falls": sup.falls,
         "missed_readings": sup.missed_readings,
         "protections": list(loop.driver.protections),
+        "limits": {"voltage": sup.limits.voltage, "pendulum_angle": sup.limits.pendulum_angle,
+                   "arm_angle": sup.limits.arm_angle},
+        "telemetry": {"path": str(loop.telemetry.path) if loop.telemetry is not None else None, "dropped": 0},
         "timing": {
             "rate_hz": 1.0 / loop.period_s,
             "ticks": loop.ticks,

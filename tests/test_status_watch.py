@@ -1,0 +1,76 @@
+"""`status --watch` (issue 12 section 3): one line a second without a terminal, a rich view on a
+real pseudo-terminal, Ctrl-C exits 0 and leaves the daemon running, and the watch ends by itself
+when the daemon does."""
+
+from __future__ import annotations
+
+import os
+import pty
+import select
+import signal
+import subprocess
+import sys
+import time
+
+from rip_daemon.reports.status_watch import voltage_bar
+from tests.conftest import REPO
+from tests.daemon_helpers import cli, spawn, status, wait_for_state, write_config
+
+
+def test_voltage_bar_is_centred_and_scaled_to_the_limit():
+    assert voltage_bar(0.0, 10.0, width=8) == "[    |    ]"
+    assert voltage_bar(10.0, 10.0, width=8) == "[    |####]"
+    assert voltage_bar(-5.0, 10.0, width=8) == "[  ##|    ]"
+    assert voltage_bar(99.0, 10.0, width=8) == "[    |####]"  # never wider than the bar
+    assert "?" in voltage_bar(None, 10.0) and "?" in voltage_bar(1.0, None)
+
+
+def test_without_a_terminal_one_line_a_second_until_the_daemon_ends(tmp_path):
+    cfg = write_config(tmp_path)
+    sock = tmp_path / "control.sock"
+    daemon = spawn("start", "--config", str(cfg), "--duration", "4")
+    try:
+        wait_for_state(sock, ("balancing",))
+        watch = cli("status", "--watch", "--socket", str(sock), timeout=30)
+    finally:
+        daemon.communicate(timeout=30)
+    assert watch.returncode == 0, watch.stderr
+    lines = watch.stdout.strip().splitlines()
+    assert lines[-1].endswith("the watch ends")
+    body = lines[:-1]
+    assert 1 <= len(body) <= 5, body  # about one a second over the ~3 s it watched
+    assert all(line.startswith(("balancing ", "waiting_upright ")) and " u=" in line and "p50/p99=" in line
+               for line in body)
+
+
+def test_on_a_terminal_it_draws_the_view_and_ctrl_c_leaves_the_daemon_alone(tmp_path):
+    cfg = write_config(tmp_path)
+    sock = tmp_path / "control.sock"
+    daemon = spawn("start", "--config", str(cfg), "--duration", "8")
+    try:
+        wait_for_state(sock, ("balancing",))
+        master, slave = pty.openpty()
+        watch = subprocess.Popen([sys.executable, "-m", "rip_daemon", "status", "--watch", "--socket", str(sock)],
+                                 stdin=slave, stdout=slave, stderr=slave, cwd=REPO, env=dict(os.environ, COLUMNS="100"))
+        os.close(slave)
+        seen = b""
+        end = time.monotonic() + 15
+        while time.monotonic() < end and seen.count(b"latency") < 3:
+            ready, _, _ = select.select([master], [], [], 0.5)
+            if ready:
+                try:
+                    seen += os.read(master, 65536)
+                except OSError:
+                    break
+        watch.send_signal(signal.SIGINT)
+        assert watch.wait(timeout=10) == 0
+        os.close(master)
+        text = seen.decode(errors="replace")
+        assert "rip-daemon: balancing" in text and "latency" in text and "of +/-10 V" in text
+        assert text.count("latency") >= 3  # refreshed, not printed once
+        after = status(sock)
+        assert after is not None and after["state"] == "balancing"  # the daemon never noticed
+    finally:
+        daemon.send_signal(signal.SIGTERM)
+        daemon.communicate(timeout=30)
+    assert daemon.returncode == 0
