@@ -22,6 +22,7 @@ from hal.errors import first_line
 from rip_daemon.errors import DEFAULT_SOCKET
 from rip_daemon.control.reference import Step
 from rip_daemon.schema import ConfigError, convert, from_mapping, key_text, number
+from rip_daemon.service.live import LiveConfig, parse_host_port
 
 MAX_CONFIG_BYTES = 1 << 20
 
@@ -164,6 +165,7 @@ class DriverConfig:
 class TelemetryConfig:
     path: Optional[str] = None
     keep: Optional[int] = field(default=None, metadata={"non_negative": True})  # rotated runs kept; None: all
+    live: Optional[LiveConfig] = None  # Foxglove and PlotJuggler while it runs (rip_daemon/service/live.py)
 
 
 @dataclass(frozen=True)
@@ -300,6 +302,12 @@ def config_from_data(data: Any, source: str = "<memory>") -> Config:
     reference = from_mapping(ReferenceConfig, data.get("reference"), "reference")
     driver = _driver(data["driver"], plant)
     telemetry = from_mapping(TelemetryConfig, data.get("telemetry"), "telemetry")
+    if telemetry.live is not None and telemetry.live.udp is not None:
+        try:
+            parse_host_port(telemetry.live.udp)
+        except ValueError as exc:
+            key, _, why = str(exc).partition(": ")
+            raise ConfigError(key, why) from None
     control = from_mapping(ControlConfig, data.get("control"), "control")
     return Config(plant=plant, controller=controller, limits=limits, driver=driver, loop=loop,
                   reference=reference, telemetry=telemetry, control=control, source=source)

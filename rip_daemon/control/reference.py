@@ -131,6 +131,11 @@ class Reference:
         plan = segment[2]
         return segment[0], plan.duration_s if plan is not None else 0.0
 
+    def segment_at(self, t: float) -> Optional[tuple[int, float]]:
+        """(index, the level it goes to) of the change under way or last made at time t, if any."""
+        i = bisect.bisect_right(self._starts, t + 1e-9) - 1
+        return (i, self._segments[i][3]) if i >= 0 else None
+
     def __call__(self, t: float) -> Setpoint:
         i = bisect.bisect_right(self._starts, t + 1e-9) - 1  # a tick on a start time sees it
         if i < 0:

@@ -45,6 +45,9 @@ class ControlLoop:
         self.schedule = schedule
         self.reference = reference if reference is not None else Reference(schedule)
         self._was_balancing = False
+        self._t_ref: Optional[float] = None
+        self.last_latency_us = 0.0     # the last recorded tick's, for live viewers
+        self.last_compute_us = 0.0
         self.supervisor = supervisor
         self.clock = clock
         self.period_s = period_s
@@ -81,6 +84,11 @@ class ControlLoop:
         now = self.t - sup.engaged_at if sup.engaged_at is not None else 0.0
         start, duration = self.reference.move_to(angle, now)
         return None, start - now, duration
+
+    @property
+    def reference_segment(self) -> Optional[tuple[int, float]]:
+        """The reference change under way (index, level), while balancing."""
+        return self.reference.segment_at(self._t_ref) if self._t_ref is not None else None
 
     @property
     def target(self) -> Optional[float]:
@@ -153,6 +161,7 @@ class ControlLoop:
             reference.engage(alpha)  # reference time restarts at 0, from where the arm is
         self._was_balancing = balancing
         setpoint = reference(t_ref) if t_ref is not None else None
+        self._t_ref = t_ref
         r = setpoint.alpha if setpoint is not None else 0.0
         u = 0.0
         stepped = math.isfinite(alpha) and math.isfinite(beta)  # a NaN must not reach the observer's state
@@ -195,6 +204,7 @@ class ControlLoop:
                 wall_started: float, t_ref: Optional[float], balancing: bool, saturated: bool) -> None:
         compute_us = (time.perf_counter() - wall_started) * 1e6
         self.compute.add(compute_us)
+        self.last_latency_us, self.last_compute_us = late * 1e6, compute_us
         self.ticks += 1
         self.t, self.r, self.alpha, self.beta, self.u = t, r, alpha, beta, u
         state = self.supervisor.state

@@ -20,6 +20,7 @@ from rip_daemon.run.loop import ControlLoop
 from rip_daemon.run.session import Session, build_session, design_from_config
 from rip_daemon.safety.faults import Fault, FaultKind, State
 from rip_daemon.service.control_socket import ControlServer, ControlSocketError
+from rip_daemon.service.live import LiveTelemetry
 from rip_daemon.service.logs import Throttle, get_logger
 from rip_daemon.service.realtime import RealtimeState, apply_realtime
 from rip_daemon.service.sd_notify import Notifier
@@ -29,7 +30,7 @@ class ControlSocketInUse(RuntimeError):
     """The control socket cannot be claimed (another daemon runs there, or the path is wrong)."""
 
 
-def status_of(loop: ControlLoop) -> dict[str, Any]:
+def status_of(loop: ControlLoop, live: Optional[LiveTelemetry] = None) -> dict[str, Any]:
     """The `status --json` object (the fields docs/design.md lists)."""
     sup = loop.supervisor
     return plain({
@@ -48,7 +49,9 @@ def status_of(loop: ControlLoop) -> dict[str, Any]:
         "protections": list(loop.driver.protections),
         "limits": {"voltage": sup.limits.voltage, "pendulum_angle": sup.limits.pendulum_angle,
                    "arm_angle": sup.limits.arm_angle},
-        "telemetry": {"path": str(loop.telemetry.path) if loop.telemetry is not None else None, "dropped": 0},
+        "telemetry": {"path": str(loop.telemetry.path) if loop.telemetry is not None else None,
+                      "dropped": live.dropped if live is not None else 0,
+                      "live": live.endpoints if live is not None else []},
         "timing": {
             "rate_hz": 1.0 / loop.period_s,
             "ticks": loop.ticks,
@@ -61,13 +64,15 @@ def status_of(loop: ControlLoop) -> dict[str, Any]:
     })
 
 
-def move_reply(loop: ControlLoop, angle: float, log: Any) -> dict[str, Any]:
+def move_reply(loop: ControlLoop, angle: float, log: Any, live: Optional[LiveTelemetry] = None) -> dict[str, Any]:
     """Carry out a `move` request and say what happened (a refusal is an error reply)."""
     refusal, starts_in, duration = loop.request_move(angle)
     if refusal is not None:
         log.info("move refused", angle=angle, reason=refusal)
         return {"ok": False, "error": refusal}
     log.info("move", angle=angle, starts_in_s=round(starts_in, 3), duration_s=round(duration, 3), target=loop.target)
+    if live is not None:
+        live.event(loop.t, "move", f"move to {angle:+.4f} rad: starts in {starts_in:.2f} s, takes {duration:.2f} s")
     return {"ok": True, "angle": angle, "starts_in_s": starts_in, "duration_s": duration}
 
 
@@ -94,11 +99,17 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
     clock = VirtualClock() if lockstep else MonotonicClock()
     overrun_log = Throttle(1.0)
 
+    live = LiveTelemetry(config.telemetry.live) if config.telemetry.live is not None else None
+
     def on_state_change(old: State, new: State, why: str) -> None:
         event = log.warning if new is State.FAULT else log.info
         event("state", old=old, new=new, reason=why)
+        if live is not None:
+            live.event(session.loop.t, "state", f"{old} -> {new}: {why}")
 
     def on_fault(fault: Fault) -> None:
+        if live is not None:
+            live.event(fault.t, "fault", fault.reason)
         if fault.kind is FaultKind.OUTPUT_UNCONFIRMED:
             log.critical("output unconfirmed", t=round(fault.t, 3), reason=fault.reason,
                          driver=config.driver.kind)
@@ -109,19 +120,24 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
             overrun_log.suppressed = 0
 
     notifier = Notifier.from_environment()
-    server = ControlServer(socket_path or config.control.socket, status=lambda: status_of(session.loop),
+    server = ControlServer(socket_path or config.control.socket, status=lambda: status_of(session.loop, live),
                            stop=lambda why: session.loop.request_stop(why),
-                           move=lambda angle: move_reply(session.loop, angle, log))
+                           move=lambda angle: move_reply(session.loop, angle, log, live))
     try:
         server.open()  # before the driver: a second daemon never touches the device
     except ControlSocketError as exc:
         raise ControlSocketInUse(str(exc)) from None
     try:
+        if live is not None:
+            live.start()  # likewise: a port that is taken ends the start before the device opens
+        services = [server, notifier] + ([live] if live is not None else [])
         session = build_session(config, clock, telemetry_path=config.telemetry.path,
-                                services=[server, notifier], on_state_change=on_state_change, on_fault=on_fault,
+                                services=services, on_state_change=on_state_change, on_fault=on_fault,
                                 on_overrun=on_overrun, design=design)
     except BaseException:
         server.close()  # nothing ran: leave no socket behind
+        if live is not None:
+            live.close()
         raise
     loop = session.loop
     rt: Optional[RealtimeState] = None
@@ -137,7 +153,8 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
                  observer=design.discretisation,
                  limits=dict(voltage=config.limits.voltage, pendulum_angle=config.limits.pendulum_angle,
                              arm_angle=config.limits.arm_angle, engage_angle=config.limits.engage_angle),
-                 telemetry=config.telemetry.path, socket=server.path)
+                 telemetry=config.telemetry.path, socket=server.path,
+                 live=live.endpoints if live is not None else None)
         protections = list(opened.driver.protections)
         if protections:
             log.info("protections", armed=protections,
@@ -171,6 +188,8 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
         if rt is not None:
             rt.release()
         server.close()
+        if live is not None:
+            live.close()
     status = status_of(loop)
     code = loop.supervisor.exit_code or (EXIT_FAILURE if telemetry_error else EXIT_OK)
     log.info("stopped", reason=reason, exit_code=code, fault=loop.supervisor.fault_reason,
