@@ -2,7 +2,9 @@
 # swung up and caught, runs the paper's schedule (Section 4.1) with every step shaped into a
 # jerk-limited move with its nominal state and voltage fed forward, holds it with integral action
 # against the arm's friction, is knocked over by a push at 45 s, swings up again and balances.
-#   rip-daemon simulate --config config/show-sim.yaml --telemetry /tmp/show.csv && rip-daemon plot /tmp/show.csv
+#   rip-daemon simulate --config config/show-sim.yaml --telemetry /tmp/show.csv &&
+#   rip-daemon plot /tmp/show.csv --config config/show-sim.yaml
+# (the default duration, 55 s, runs to 10 s after the push)
 # The rig is config/swing-up-sim.yaml's (0.003 N m arm friction, 0.65 V deadband, pendulum
 # damping 5e-5). The shaping is what benchmarks/shaping.py recommends: 7 rad/s, 10 rad/s^2,
 # 200 rad/s^3 keep the lean under 0.09 rad (the arm's acceleration needs a lean of L1/g of it).
@@ -41,7 +43,7 @@ controller:
 limits:
   voltage: 10
   pendulum_angle: 0.6
-  arm_angle: 7.0             # rad: room for a full-turn `rip-daemon move`
+  arm_angle: 7.5             # rad: a full-turn `rip-daemon move` ends within 0.85 of it
   engage_angle: 0.1
   engage_hold: 0.5
 reference:

@@ -61,8 +61,8 @@ def _parser() -> argparse.ArgumentParser:
 
     mv = sub.add_parser("move", help="ask the running daemon to move the arm (shaped as configured)")
     mv.add_argument("angle", type=_finite_float, metavar="ANGLE",
-                    help="the arm angle to go to, rad, absolute (refused unless balancing, or beyond "
-                         "limits.arm_angle minus 0.25 rad)")
+                    help="the arm angle to go to, rad, absolute (refused unless balancing, beyond 0.85 of "
+                         "limits.arm_angle, or a raw step over 1 rad without reference.shaping)")
     where = mv.add_mutually_exclusive_group()
     where.add_argument("--socket", help=f"the daemon's control socket (default {DEFAULT_SOCKET})")
     where.add_argument("--config", help="use this config file's control.socket")
@@ -189,12 +189,11 @@ def _dispatch(args: argparse.Namespace) -> int:
     if cmd == "simulate":
         from rip_daemon.run.simulate import run_simulation, simulation_text
 
-        from rip_daemon.reports.design_report import reach_warning, swing_up_reach
+        from rip_daemon.reports.design_report import reach_warnings
 
         config = load_config(args.config)
-        reach = swing_up_reach(config)
-        if reach is not None and not reach.reachable:
-            print(f"rip-daemon: warning: {reach_warning(reach, config)}", file=sys.stderr)
+        for warning in reach_warnings(config):
+            print(f"rip-daemon: warning: {warning}", file=sys.stderr)
         result = run_simulation(config, duration=args.duration, plant=args.plant,
                                 initial_state=args.initial_state, telemetry_path=args.telemetry)
         print(json.dumps(result, indent=2) if args.json else simulation_text(result))
@@ -271,9 +270,11 @@ def _talk(args: argparse.Namespace) -> int:
         print("stop requested")
         return 0
     if args.command == "move":
-        print(f"moving to {reply['angle']:.4f} rad: starts in {reply['starts_in_s']:.2f} s, "
-              f"takes {reply['duration_s']:.2f} s (the pendulum leans first)" if reply["duration_s"] else
-              f"moving to {reply['angle']:.4f} rad (a raw step: reference.shaping is none)")
+        if not reply.get("shaped"):
+            print(f"moving to {reply['angle']:.4f} rad (a raw step: reference.shaping is none)")
+        else:
+            print(f"moving to {reply['angle']:.4f} rad: the pendulum starts leaning in {reply['starts_in_s']:.2f} s, "
+                  f"the whole move takes {reply['duration_s']:.2f} s")
         return 0
     status = reply["status"]
     if getattr(args, "watch", False):

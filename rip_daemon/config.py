@@ -91,6 +91,7 @@ class SwingUpConfig:
     energy_margin: float = field(default=0.1, metadata={"non_negative": True, "max": 1.0})
     on_fall: Literal["swing_up", "wait"] = "swing_up"
     max_attempts_per_minute: int = field(default=6, metadata={"positive": True})
+    max_swing_time: float = field(default=20.0, metadata={"positive": True})   # s of pumping without a catch
     # rad from hanging: pumping starts only from a pendulum this close to hanging, nearly still
     start_angle: float = field(default=0.2, metadata={"positive": True, "max": math.pi})
 

@@ -4,7 +4,6 @@ through the real socket of a running daemon."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
 
@@ -20,7 +19,7 @@ from rip_daemon.control.profiles import min_jerk, s_curve
 from rip_daemon.control.reference import MovePlanner, Reference, Step, StepSchedule
 from rip_daemon.run.simulate import run_simulation
 from rip_daemon.safety.faults import State
-from rip_daemon.safety.supervisor import MOVE_MARGIN_RAD, Supervisor
+from rip_daemon.safety.supervisor import MAX_RAW_MOVE_RAD, MOVE_ARM_FRACTION, Supervisor
 from rip_daemon.schema import ConfigError
 from tests.conftest import REPO
 from tests.daemon_helpers import cli, spawn, stopped_event, telemetry, wait_for_state, write_config
@@ -92,11 +91,25 @@ def test_a_move_during_a_shaped_move_queues_after_it_and_ends_the_schedule():
     steps = (Step(at=0.0, amplitude=1.0), Step(at=20.0, amplitude=1.0))
     reference = Reference(StepSchedule(steps), _planner())
     first_end = reference._end(reference._segments[:1])
-    start, duration = reference.move_to(-0.5, 0.3)
-    assert start == pytest.approx(first_end) and duration > 0
+    segment, waiting = reference.preview(-0.5, 0.3)
+    assert waiting == 0 and segment.start == pytest.approx(first_end) and segment.level == 1.0
+    reference.take(segment, 0.3)
     assert reference.target == -0.5
     assert reference(25.0).alpha == -0.5  # the schedule's 20 s step no longer fires
     assert reference(first_end - T).alpha == pytest.approx(1.0, abs=1e-3)  # the first move ran to its end
+
+
+def test_a_second_move_waits_for_the_first_instead_of_replacing_it():
+    reference = Reference(StepSchedule(()), _planner())
+    first, _ = reference.preview(1.0, 0.0)
+    reference.take(first, 0.0)
+    second, waiting = reference.preview(2.0, 0.1)  # asked while the first is still leaning in
+    assert waiting == 0 and second.level == 1.0 and second.start == pytest.approx(first.start + first.plan.duration_s)
+    reference.take(second, 0.1)
+    third, waiting = reference.preview(0.5, 0.2)
+    assert waiting == 1 and third.level == 2.0  # the second one is waiting; the third goes after it
+    end = second.start + second.plan.duration_s
+    assert reference(end - T).alpha == pytest.approx(2.0, abs=1e-3)  # both ran, one after the other
 
 
 def test_engaging_away_from_the_start_moves_there_first_and_a_re_engagement_holds_the_last_move():
@@ -104,7 +117,7 @@ def test_engaging_away_from_the_start_moves_there_first_and_a_re_engagement_hold
     reference.engage(alpha=1.2)          # caught with the arm at 1.2 rad
     assert reference(0.0).alpha == pytest.approx(1.2)
     assert reference(30.0).alpha == pytest.approx(0.5)
-    reference.move_to(2.0, 1.0)
+    reference.take(reference.preview(2.0, 1.0)[0], 1.0)
     reference.engage(alpha=2.0)          # after a fall and a new catch at the move's target
     assert reference(0.0).alpha == 2.0 and reference(40.0).alpha == 2.0
 
@@ -130,11 +143,25 @@ def test_the_same_move_as_a_raw_step_falls():
     assert result["fault"] is not None and not result["meets_goal"]
 
 
-def test_shaping_none_leaves_the_paper_reproduction_alone(paper_config):
-    shaped_off = dataclasses.replace(paper_config, reference=dataclasses.replace(
-        paper_config.reference, shaping=ShapingConfig(kind="none", max_velocity=1.0)))
-    a, b = run_simulation(paper_config, duration=12.0), run_simulation(shaped_off, duration=12.0)
-    assert a["integrals"] == b["integrals"] and a["steps"] == b["steps"]
+def test_shaping_none_runs_the_paper_law_with_raw_steps(paper_config):
+    """Without shaping the loop never passes a nominal state and r is the paper's step schedule."""
+    from rip_daemon.control.observer_lqr import ObserverLqrController
+    from rip_daemon.run.clock import VirtualClock
+    from rip_daemon.run.session import build_session
+
+    seen = []
+
+    class Spy(ObserverLqrController):
+        def step(self, alpha, beta, r, enabled=True, swinging_up=False, **nominal):
+            seen.append((r, nominal))
+            return super().step(alpha, beta, r, enabled, swinging_up)
+
+    session = build_session(paper_config, VirtualClock(), engage_at_once=True,
+                            controller_factory=lambda design, limit: Spy(design, limit))
+    session.run(12.0)
+    schedule = StepSchedule(paper_config.reference.steps)
+    assert len(seen) == 2400 and all(not nominal for _r, nominal in seen)
+    assert [r for r, _ in seen] == [schedule(k * T) for k in range(2400)]
 
 
 def test_show_config_runs_the_whole_show(tmp_path):
@@ -147,13 +174,21 @@ def test_show_config_runs_the_whole_show(tmp_path):
 # ----- move: the supervisor's rule, then a running daemon ----------------------------------------
 def test_moves_are_refused_unless_balancing_and_inside_the_arm_limit(paper_config):
     sup = Supervisor(paper_config.limits, T)
-    assert "only while balancing" in sup.move_refusal(1.0)
+    assert "only while balancing" in sup.move_refusal(1.0, 0.0, True)
     sup = Supervisor(paper_config.limits, T, engage_at_once=True)
     sup.observe(0.0, 0.0, 0.0, 0.0)
-    assert sup.state is State.BALANCING and sup.move_refusal(1.0) is None
-    bound = paper_config.limits.arm_angle - MOVE_MARGIN_RAD
-    assert sup.move_refusal(bound) is None and "beyond limits.arm_angle" in sup.move_refusal(-bound - 0.01)
-    assert "finite" in sup.move_refusal(math.nan)
+    assert sup.state is State.BALANCING and sup.move_refusal(1.0, 0.0, True) is None
+    bound = MOVE_ARM_FRACTION * paper_config.limits.arm_angle
+    assert sup.move_refusal(bound, 0.0, True) is None
+    assert "of limits.arm_angle" in sup.move_refusal(-bound - 0.01, 0.0, True)
+    assert "finite" in sup.move_refusal(math.nan, 0.0, True)
+    # without shaping a move is a raw step, and a big one would topple the pendulum
+    assert sup.move_refusal(MAX_RAW_MOVE_RAD, 0.0, False) is None
+    assert "raw step" in sup.move_refusal(MAX_RAW_MOVE_RAD + 0.5, 0.0, False)
+    # a planned move whose lean or feedforward leaves too little margin is refused
+    assert sup.plan_refusal(0.1, 5.0) is None
+    assert "lean" in sup.plan_refusal(0.5 * paper_config.limits.pendulum_angle + 0.01, 1.0)
+    assert "fed forward" in sup.plan_refusal(0.1, 0.81 * paper_config.limits.voltage)
 
 
 def test_move_cli_rejects_a_bad_angle_before_talking_to_anyone():
@@ -172,8 +207,8 @@ def test_move_over_the_socket_moves_the_running_daemon(tmp_path):
     daemon = spawn("start", "--config", str(cfg), "--duration", "6")
     try:
         wait_for_state(sock, ("balancing",))
-        far = cli("move", "3.9", "--socket", str(sock))
-        assert far.returncode == 1 and "beyond limits.arm_angle 4 minus a 0.25 rad margin" in far.stderr
+        far = cli("move", "3.5", "--socket", str(sock))
+        assert far.returncode == 1 and "beyond 0.85 of limits.arm_angle 4" in far.stderr
         ok = cli("move", "1.5", "--socket", str(sock))
         assert ok.returncode == 0 and ok.stdout.startswith("moving to 1.5000 rad"), ok.stderr
         st = cli("status", "--json", "--socket", str(sock))

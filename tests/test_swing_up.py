@@ -74,16 +74,34 @@ def test_energy_is_zero_upright_and_minus_two_hanging_and_conserved_on_a_free_sw
     assert model.pendulum_energy(b, bd) == pytest.approx(e0, abs=2e-3)
 
 
-def test_pump_adds_energy_below_and_removes_it_above_the_target():
-    p = FurutaParameters()
-    pump = EnergyPump(SwingUpConfig(arm_gain=0.0), p, 10.0, 3.5)
-    coupling_sign = 1.0  # d E / dt = -(L1 / g) * a_tip * beta' * cos(beta): the pump must make it positive
-    for beta, beta_dot in ((3.0, 2.0), (2.5, -4.0), (-2.0, 6.0), (1.0, -1.0)):
-        below = pump.acceleration(0.0, beta, 0.0, beta_dot)
-        assert -coupling_sign * below * beta_dot * math.cos(beta) > 0, (beta, beta_dot)
-    fast = 2 * math.sqrt(3 * 9.8 / (2 * p.pendulum_length))  # well above the upright energy
-    above = pump.acceleration(0.0, 0.3, 0.0, fast)
-    assert -above * fast * math.cos(0.3) < 0
+def _pump_on_the_model(x, seconds, config=None):
+    """The pump acting on the nominal nonlinear model with the true state: the energy after."""
+    from furuta import rk4_step
+
+    p = dataclasses.replace(FurutaParameters(), pendulum_damping=5e-5)
+    model = FurutaDynamics(p)
+    pump = EnergyPump(config or SwingUpConfig(arm_gain=0.0), p, 10.0, 1e9)  # no arm limit in the way
+    pump.start(0.0)
+    energies = [model.pendulum_energy(x[1], x[3])]
+    for _ in range(int(seconds / 0.005)):
+        u = pump(*x)
+        for _ in range(4):
+            x = rk4_step(model.derivative, x, u, u, u, 0.005 / 4)
+        energies.append(model.pendulum_energy(x[1], x[3]))
+    return energies
+
+
+def test_pump_on_the_model_raises_the_energy_from_hanging_to_its_target():
+    energies = _pump_on_the_model((0.0, math.pi - 0.05, 0.0, 0.0), 3.0)
+    assert energies[0] < -1.99
+    assert max(energies) > 0.0  # it reached the upright's energy (0) and more
+    assert energies[100] > energies[0] + 0.3  # after half a second it is well on the way
+
+
+def test_pump_on_the_model_takes_energy_out_above_its_target():
+    fast = (0.0, 0.0, 0.0, 14.0)  # through the top at 14 rad/s: far above the upright's energy
+    energies = _pump_on_the_model(fast, 2.0)
+    assert energies[0] > 0.8 and energies[-1] < energies[0] - 0.4
 
 
 def test_pump_brakes_before_the_arm_limit():
@@ -126,7 +144,12 @@ def test_design_and_simulate_warn_when_the_upright_is_out_of_reach(tmp_path):
     sim = cli("simulate", "--config", str(path), "--duration", "3", "--json")
     assert sim.returncode == 0 and "warning: swing-up cannot reach the upright" in sim.stderr
     ok = cli("design", "--config", str(SWING_SIM))
-    assert "reaches the upright energy after" in ok.stdout and "warning" not in ok.stdout
+    assert "the upright energy is within reach" in ok.stdout and "warning" not in ok.stdout
+    # the simulated rig's own damping is checked too, not only the design's
+    rig = tmp_path / "rig.yaml"
+    rig.write_text(SWING_SIM.read_text().replace("    held_until: 0\n", "    held_until: 0\n    plant: {pendulum_damping: 0.0005}\n"))
+    sim = cli("simulate", "--config", str(rig), "--duration", "1")
+    assert "driver.sim.pendulum_damping" not in sim.stderr and "driver.sim.plant.pendulum_damping 0.0005" in sim.stderr
 
 
 # ----- the whole swing-up in simulate --------------------------------------------------------
@@ -190,11 +213,16 @@ def test_push_torque_reaches_the_pendulum_only_while_it_lasts(swing_config):
     assert pushed != 0.0 and later == 0.0
 
 
-def test_pushes_on_the_linear_plant_are_refused(swing_config):
-    config = with_sim(with_sim_driver(swing_config, dynamics="linear"),
+def test_pushes_on_the_linear_plant_are_refused(paper_config):
+    config = with_sim(with_sim_driver(paper_config, dynamics="linear"),
                       pushes=(PushConfig(at=1.0, torque=0.01, duration=0.1),))
     with pytest.raises(DriverConfigError, match=r"driver\.sim\.pushes"):
         run_simulation(config, duration=1.0)
+
+
+def test_swing_up_on_the_linear_plant_is_refused(swing_config):
+    with pytest.raises(ConfigError, match=r"driver\.sim\.dynamics: controller\.swing_up needs the nonlinear plant"):
+        run_simulation(swing_config, duration=1.0, plant="linear")
 
 
 def test_on_fall_wait_does_not_pump_again(swing_config):
@@ -267,6 +295,79 @@ def test_too_many_swing_ups_a_minute_latch_a_fault(swing_config):
     assert sup.catches == 3 and sup.falls == 3
     assert sup.state is State.FAULT and sup.latched and sup.latest.kind is FaultKind.SWING_UP_ATTEMPTS
     assert "max_attempts_per_minute 3" in sup.latest.reason and sup.output(t, 2.0) == 0.0
+
+
+def test_a_fall_with_the_arm_past_its_limit_is_an_arm_limit_fault_not_a_swing_up(swing_config):
+    sup = _supervisor(swing_config.limits)
+    t = _feed(sup, 0.0, 0.6, lambda _t: (0.0, math.pi))
+    t = _ramp(sup, t, (0.0, math.pi), (0.0, 0.1), 20)
+    assert sup.state is State.BALANCING
+    limit = swing_config.limits.arm_angle
+    t = _ramp(sup, t, (0.0, 0.1), (limit - 0.05, 0.55), 20)
+    sup.observe(t, limit + 0.02, 0.65, 2.0)  # falls and passes the arm limit in the same tick
+    assert sup.state is State.FAULT and sup.latched and sup.latest.kind is FaultKind.ARM_LIMIT
+    assert sup.output(t, 5.0) == 0.0
+
+
+def test_pumping_with_no_catch_for_max_swing_time_latches_a_fault(swing_config):
+    sup = _supervisor(swing_config.limits, max_swing_time=3.0)
+    swinging = lambda t: (0.2 * math.sin(3 * t), math.pi + 1.5 * math.sin(10.7 * t))  # noqa: E731 - never near the top
+    t = _feed(sup, 0.0, 0.6, lambda _t: (0.0, math.pi))
+    assert sup.state is State.SWINGING_UP
+    _feed(sup, t, 3.1, lambda tt: swinging(tt - t), u=3.0)
+    assert sup.state is State.FAULT and sup.latest.kind is FaultKind.SWING_UP_ATTEMPTS
+    assert "pumping for 3 s without a catch" in sup.latest.reason
+
+
+def test_no_swing_up_starts_with_the_arm_far_from_the_centre(swing_config):
+    sup = _supervisor(swing_config.limits)
+    _feed(sup, 0.0, 2.0, lambda _t: (0.6 * swing_config.limits.arm_angle, math.pi))
+    assert sup.state is State.WAITING
+
+
+def test_a_pass_too_fast_to_catch_is_left_to_the_pump(swing_config):
+    from rip_daemon.run.session import build_session  # noqa: F401 - the session wires the energy in
+
+    sup = Supervisor(swing_config.limits, 0.005, swing_up=SwingUpConfig(),
+                     pendulum_energy=FurutaDynamics(swing_config.plant).pendulum_energy)
+    t = _feed(sup, 0.0, 0.6, lambda _t: (0.0, math.pi))
+    t = _ramp(sup, t, (0.0, math.pi), (0.0, 0.8), 20)
+    # through the catch angle at 16 rad/s (0.08 rad a tick): far above the upright's energy
+    t = _ramp(sup, t, (0.0, 0.8), (0.0, -0.8), 20)
+    assert sup.state is State.SWINGING_UP and sup.catches == 0
+    # slowly (2.5 rad/s), it is caught
+    _ramp(sup, t, (0.0, -0.8), (0.0, -0.3), 40)
+    assert sup.state is State.BALANCING and sup.catches == 1
+
+
+def test_a_hard_push_over_the_top_recovers_without_chattering(swing_config):
+    config = with_sim(with_sim_driver(swing_config), pushes=(PushConfig(at=4.5, torque=-0.03, duration=0.3),))
+    session, rows = run_probed(config, 14.0)
+    sup = session.loop.supervisor
+    assert not sup.latched and sup.falls <= 2 and sup.catches <= 3
+    assert all(abs(r[3]) < 0.05 for r in rows if r[0] >= 12.0)
+
+
+def test_the_integral_starts_afresh_at_a_catch_after_a_fall(swing_config):
+    from rip_daemon.config import IntegralConfig
+
+    ctl = dataclasses.replace(swing_config.controller, integral=IntegralConfig(weight=10.0))
+    config = dataclasses.replace(swing_config, controller=ctl)
+    config = with_sim(with_sim_driver(config), pushes=(PushConfig(at=4.5, torque=0.02, duration=0.1),))
+    seen = []
+
+    class Probe:
+        def poll(self, loop):
+            seen.append((loop.supervisor.state, loop.controller.integral, loop.alpha, loop.r))
+
+    session = build_session(config, VirtualClock(), engage_at_once=True, services=[Probe()])
+    session.run(8.0)
+    assert session.loop.supervisor.catches == 2
+    second = [i for i in range(1, len(seen)) if seen[i][0] is State.BALANCING and seen[i - 1][0] is not State.BALANCING][1]
+    before = [z for st, z, _a, _r in seen[:second] if st is State.BALANCING]
+    assert abs(before[-1]) > 1e-4  # the first engagement had integrated something
+    _state, z, alpha, r = seen[second]
+    assert z in (0.0, pytest.approx((alpha - r) * 0.005))  # this tick's (or none, if saturated): not the old sum
 
 
 def test_a_frozen_pendulum_count_while_pumping_is_a_fault(swing_config):

@@ -16,8 +16,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-_FINE = 10  # integration steps per loop period
+from scipy.signal import lfilter
 
 
 @dataclass(frozen=True)
@@ -69,12 +68,10 @@ def plan(a: np.ndarray, b: np.ndarray, position: np.ndarray, velocity: np.ndarra
     g_s, g_u = -inv_det * mid, inv_det * mid
     h = profile_dt
     e_s, e_u = math.exp(lam_s * h), math.exp(-lam_u * h)
-    w_s = np.zeros(len(pos))
-    w_u = np.zeros(len(pos))
-    for k in range(len(mid)):                          # stable mode: forward from rest
-        w_s[k + 1] = e_s * w_s[k] + (e_s - 1.0) / lam_s * g_s[k]
-    for k in range(len(mid) - 1, -1, -1):               # unstable mode: backward from rest
-        w_u[k] = e_u * w_u[k + 1] - (1.0 - e_u) / lam_u * g_u[k]
+    # first-order recursions, as filters: w_s[k+1] = e_s w_s[k] + b_s g_s[k] forward from rest,
+    # w_u[k] = e_u w_u[k+1] - b_u g_u[k] backward from rest after the move
+    w_s = np.concatenate([[0.0], lfilter([(e_s - 1.0) / lam_s], [1.0, -e_s], g_s)])
+    w_u = np.concatenate([lfilter([-(1.0 - e_u) / lam_u], [1.0, -e_u], g_u[::-1])[::-1], [0.0]])
     beta = w_s + w_u
     beta_dot = lam_s * w_s + lam_u * w_u
     u = (acc - a[2, 1] * beta - a[2, 2] * vel - a[2, 3] * beta_dot) / b[2, 0]

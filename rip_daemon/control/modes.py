@@ -26,6 +26,7 @@ class SwingUpController:
         self._pumping = False      # this tick's voltage came from the pump
         self._observer_stale = False
         self._commanded = 0.0
+        self._centre: Optional[float] = None   # where the arm was when the first swing-up began
         self.alpha_dot_hat = 0.0
         self.beta_dot_hat = 0.0
         self.saturated = False
@@ -44,7 +45,9 @@ class SwingUpController:
         rates.correct(alpha, beta)
         if swinging_up:
             if not self._pumping:
-                self.pump.start(alpha)
+                self.pump.start(alpha if self._centre is None else self._centre)
+                if self._centre is None:  # later swing-ups (after a fall) pull the arm back here too
+                    self._centre = alpha
             self._pumping = self._observer_stale = True
             u = self._commanded = self.pump(alpha, beta, rates.alpha_dot, rates.beta_dot)
             self.alpha_dot_hat, self.beta_dot_hat = rates.alpha_dot, rates.beta_dot

@@ -70,7 +70,10 @@ class ObserverLqrController:
         return self._feedforward
 
     def reset(self, alpha: float, beta: float, alpha_dot: float = 0.0, beta_dot: float = 0.0) -> None:
-        """Start the observer at the measurement y with these velocity estimates (default 0)."""
+        """Start the observer at the measurement y with these velocity estimates (default 0), and
+        the integral afresh (a catch after a fall is a new engagement)."""
+        self._z = 0.0
+        self._was_enabled = False
         self._eta1 = alpha_dot - (self._l11 * alpha + self._l12 * beta)
         self._eta2 = beta_dot - (self._l21 * alpha + self._l22 * beta)
         self.alpha_dot_hat = alpha_dot

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import bisect
 from dataclasses import dataclass, field
+from collections import OrderedDict
 from typing import Any, NamedTuple, Optional
 
 
@@ -53,37 +54,55 @@ class Setpoint(NamedTuple):
 
 
 class MovePlanner:
-    """Plans shaped moves of a given distance on the linear model, each distance once."""
+    """Plans shaped moves of a given distance on the linear model, and keeps the most recent
+    MAX_PLANS of them (a schedule's steps, moves asked again) for reuse."""
 
     def __init__(self, a: Any, b: Any, period_s: float, shaping: Any) -> None:
         self._a, self._b, self._period, self._shaping = a, b, period_s, shaping
-        self._plans: dict[float, Any] = {}
+        self._plans: OrderedDict[float, Any] = OrderedDict()
 
     def __call__(self, distance: float) -> Any:
-        """The `NominalMove` for `distance` rad (relative to where it starts)."""
+        """The `NominalMove` for `distance` rad (relative to where it starts); under a millisecond."""
         plan = self._plans.get(distance)
-        if plan is None:
-            from rip_daemon.control.feedforward import plan as plan_move
-            from rip_daemon.control.profiles import min_jerk, s_curve
+        if plan is not None:
+            self._plans.move_to_end(distance)
+            return plan
+        from rip_daemon.control.feedforward import plan as plan_move
+        from rip_daemon.control.profiles import min_jerk, s_curve
 
-            s, dt = self._shaping, self._period / FINE_STEPS
-            if s.kind == "min_jerk":
-                profile = min_jerk(distance, s.max_velocity, s.max_acceleration, dt)
-            else:
-                profile = s_curve(distance, s.max_velocity, s.max_acceleration, s.max_jerk, dt)
-            plan = self._plans[distance] = plan_move(self._a, self._b, *profile, dt, self._period)
+        s, dt = self._shaping, self._period / FINE_STEPS
+        if s.kind == "min_jerk":
+            profile = min_jerk(distance, s.max_velocity, s.max_acceleration, dt)
+        else:
+            profile = s_curve(distance, s.max_velocity, s.max_acceleration, s.max_jerk, dt)
+        plan = self._plans[distance] = plan_move(self._a, self._b, *profile, dt, self._period)
+        while len(self._plans) > MAX_PLANS:
+            self._plans.popitem(last=False)
         return plan
 
 
 FINE_STEPS = 10  # profile samples per loop period, for the feedforward's integration
+MAX_PLANS = 32    # planned moves kept for reuse (about 20 KB each)
+MAX_PENDING_MOVES = 4  # run-time moves that may wait behind the one running
 BRING_BACK_RAD = 0.02  # engaging further than this from the reference's start moves the arm there first
+
+
+class Segment(NamedTuple):
+    """One change of the target: from `level` at reference time `start` to `to`, along `plan` (a
+    NominalMove; None: a raw step); `move`: asked at run time, not a schedule step."""
+
+    start: float
+    level: float
+    plan: Any
+    to: float
+    move: bool = False
 
 
 class Reference:
     """The setpoint at each balancing tick, on reference time (0 when balancing engages).
 
-    The schedule's steps and run-time moves are segments (start, from, plan, to), played one
-    after the other: a change that arrives while a shaped move runs starts when that move ends.
+    The schedule's steps and run-time moves are segments, played one after the other: a change
+    that arrives while a shaped move runs, or while others wait, starts when they have ended.
     Without shaping a segment is a raw step. The first run-time move ends the schedule (its later
     steps no longer fire); after a fall, balancing restarts the schedule, or holds the last move's
     target if there was one. With shaping, engaging with the arm away from where the reference
@@ -94,7 +113,7 @@ class Reference:
         self.schedule = schedule
         self._planner = planner
         self._moved = False
-        self._segments: list[tuple[float, float, Any, float]] = []
+        self._segments: list[Segment] = []
         self._starts: list[float] = []
         self.engage()
 
@@ -105,16 +124,16 @@ class Reference:
     @property
     def target(self) -> float:
         """Where the arm ends once everything planned has run (rad)."""
-        return self._segments[-1][3] if self._segments else 0.0
+        return self._segments[-1].to if self._segments else 0.0
 
     def engage(self, alpha: Optional[float] = None) -> None:
         """Balancing (re)starts with the arm at `alpha`: reference time restarts at 0."""
         start_level = self.target if self._moved else 0.0
-        segments: list[tuple[float, float, Any, float]] = []
+        segments: list[Segment] = []
         if self.shaped and alpha is not None and abs(alpha - start_level) > BRING_BACK_RAD:
             segments.append(self._segment(0.0, alpha, start_level))
         if self._moved:
-            self._set(segments or [(0.0, start_level, None, start_level)])
+            self._set(segments or [Segment(0.0, start_level, None, start_level)])
             return
         level = 0.0
         for step in self.schedule.steps:
@@ -122,25 +141,30 @@ class Reference:
             level += step.amplitude
         self._set(segments)
 
-    def move_to(self, angle: float, now: float) -> tuple[float, float]:
-        """Plan a move to `angle` asked at reference time `now`; returns (start, duration) in s."""
+    def preview(self, angle: float, now: float) -> tuple[Segment, int]:
+        """The move to `angle` asked at reference time `now`, planned but not yet taken, and how
+        many run-time moves are already waiting to start."""
+        kept = [s for s in self._segments if s.start <= now + 1e-9 or s.move]  # the schedule's future steps go
+        waiting = sum(1 for s in kept if s.move and s.start > now + 1e-9)
+        return self._segment(max(now, self._end(kept)), kept[-1].to if kept else 0.0, angle, move=True), waiting
+
+    def take(self, segment: Segment, now: float) -> None:
+        """Run a previewed move after everything already planned (it ends the schedule)."""
         self._moved = True
-        kept = [s for s in self._segments if s[0] <= now + 1e-9]  # the schedule's future steps go
-        segment = self._segment(max(now, self._end(kept)), kept[-1][3] if kept else 0.0, angle)
-        self._set(kept + [segment])
-        plan = segment[2]
-        return segment[0], plan.duration_s if plan is not None else 0.0
+        kept = [s for s in self._segments if s.start <= now + 1e-9 or s.move]
+        i = bisect.bisect_right([s.start for s in kept], now + 1e-9) - 1
+        self._set(kept[max(i, 0):] + [segment])  # what has run is dropped: the list stays short
 
     def segment_at(self, t: float) -> Optional[tuple[int, float]]:
         """(index, the level it goes to) of the change under way or last made at time t, if any."""
         i = bisect.bisect_right(self._starts, t + 1e-9) - 1
-        return (i, self._segments[i][3]) if i >= 0 else None
+        return (i, self._segments[i].to) if i >= 0 else None
 
     def __call__(self, t: float) -> Setpoint:
         i = bisect.bisect_right(self._starts, t + 1e-9) - 1  # a tick on a start time sees it
         if i < 0:
             return Setpoint(0.0)
-        start, level, plan, to = self._segments[i]
+        start, level, plan, to, _move = self._segments[i]
         if plan is None:
             return Setpoint(to)
         k = int(round((t - start) / plan.period_s))
@@ -149,18 +173,18 @@ class Reference:
         a, b, ad, bd, u = plan.table[k]
         return Setpoint(level + float(a), float(b), float(ad), float(bd), float(u))
 
-    def _segment(self, start: float, level: float, to: float) -> tuple[float, float, Any, float]:
+    def _segment(self, start: float, level: float, to: float, move: bool = False) -> Segment:
         distance = to - level
         plan = self._planner(distance) if self._planner is not None and distance != 0.0 else None
-        return (start, level, plan, to)
+        return Segment(start, level, plan, to, move)
 
     @staticmethod
-    def _end(segments: list) -> float:
+    def _end(segments: list[Segment]) -> float:
         if not segments:
             return 0.0
-        start, _level, plan, _to = segments[-1]
-        return start + (plan.duration_s if plan is not None else 0.0)
+        last = segments[-1]
+        return last.start + (last.plan.duration_s if last.plan is not None else 0.0)
 
-    def _set(self, segments: list) -> None:
+    def _set(self, segments: list[Segment]) -> None:
         self._segments = segments
-        self._starts = [s[0] for s in segments]
+        self._starts = [s.start for s in segments]

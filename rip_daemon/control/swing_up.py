@@ -7,7 +7,8 @@ damping term aside), so the commanded arm-tip acceleration
 
     a = sat_amax( energy_gain * E * sign(beta' cos beta)  -  L1 (arm_gain (alpha - alpha_0) + 2 sqrt(arm_gain) alpha') )
 
-adds energy while E < 0 and takes it away above. The voltage that gives that acceleration comes
+adds energy while E < 0 and takes it away above (the centripetal term J_p sin(beta) cos(beta)
+alpha'^2 beta' in the rate is left out: small at the arm speeds pumping reaches). The voltage that gives that acceleration comes
 from the nominal model (`FurutaDynamics.voltage_for`), plus the deadband and friction
 feedforward when configured, saturated at `limits.voltage`. When the arm, decelerating at
 `max_acceleration`, would not stop before `BRAKE_FRACTION` of the arm limit, the pump brakes
@@ -109,10 +110,11 @@ class EnergyPump:
         self.braking = False
         self.energy = -2.0
 
-    def start(self, alpha: float) -> None:
-        """Pumping begins: the arm is kept near where it is now."""
-        self.alpha_start = alpha
+    def start(self, alpha_centre: float) -> None:
+        """Pumping begins: the arm is kept near `alpha_centre`."""
+        self.alpha_start = alpha_centre
         self._boost = 0.0
+        self._last_beta_dot = 0.0
 
     def _note_apex(self, beta: float, beta_dot: float) -> None:
         """A swing that turns round in the upper half short of the catch angle raises the target:

@@ -78,11 +78,28 @@ def swing_up_reach(config: Config) -> Reach | None:
     return bang_bang_reach(config.plant, config.limits.voltage, config.period_s)
 
 
-def reach_warning(reach: Reach, config: Config) -> str:
+def reach_warning(reach: Reach, config: Config, key: str = "plant") -> str:
     """The sentence that says the upright energy is out of reach, and why."""
+    plant = config.plant if key == "plant" else config.driver.sections["sim"].plant
     return (f"swing-up cannot reach the upright: even bang-bang pumping at +/-{reach.voltage:g} V gets only "
             f"{100 * reach.fraction:.0f} % of the upright energy in {reach.horizon_s:g} s with "
-            f"plant.pendulum_damping {config.plant.pendulum_damping:g} N m s/rad")
+            f"{key}.pendulum_damping {plant.pendulum_damping:g} N m s/rad")
+
+
+def reach_warnings(config: Config) -> list[str]:
+    """The reach warnings for the design's plant and, when it differs, the simulated rig's."""
+    if config.controller.swing_up is None:
+        return []
+    out = []
+    reach = swing_up_reach(config)
+    if reach is not None and not reach.reachable:
+        out.append(reach_warning(reach, config))
+    sim = config.driver.sections.get("sim")
+    if sim is not None and sim.plant is not None and sim.plant != config.plant:
+        truth = bang_bang_reach(sim.plant, config.limits.voltage, config.period_s)
+        if not truth.reachable:
+            out.append(reach_warning(truth, config, "driver.sim.plant"))
+    return out
 
 
 def law_dict(config: Config) -> dict[str, Any]:
@@ -112,6 +129,8 @@ def law_text(config: Config) -> str:
         reach = swing_up_reach(config)
         lines.append(f"swing-up: energy gain {swing.energy_gain:g} (m/s^2)/unit, at most {swing.max_acceleration:g} m/s^2 "
                      f"at the arm tip, catch inside {swing.catch_angle:g} rad, on a fall: {swing.on_fall}")
-        lines.append(f"  bang-bang at +/-{reach.voltage:g} V reaches the upright energy after {reach.reached_upright_s:.2f} s"
+        lines.append(f"  the upright energy is within reach: bang-bang at +/-{reach.voltage:g} V, the most any law "
+                     f"can pump, gets there after {reach.reached_upright_s:.2f} s (the pump, limited to "
+                     f"{swing.max_acceleration:g} m/s^2, takes longer)"
                      if reach.reachable else "  warning: " + reach_warning(reach, config))
     return "\n".join(lines)

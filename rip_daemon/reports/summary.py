@@ -72,7 +72,7 @@ class RunSummary:
         self._balanced = False
         self._first_engagement_over = False
         self._fall_angle = fall_angle
-        self.passed_fall_angle = False   # |beta| ever beyond limits.pendulum_angle, balancing or not
+        self.passed_fall_angle = False   # |beta| ever beyond limits.pendulum_angle once balancing began
         self.x1_sq = self.x2_sq = self.u_abs = self.u_sq = 0.0
         steps = schedule.steps
         self._windows = [

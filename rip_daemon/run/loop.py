@@ -16,7 +16,7 @@ from typing import Callable, Optional, Protocol, Sequence
 
 from hal import Driver, HalError, ReadingMissed, TruthSource
 from rip_daemon.control.interface import Controller
-from rip_daemon.control.reference import Reference, StepSchedule
+from rip_daemon.control.reference import MAX_PENDING_MOVES, Reference, StepSchedule
 from rip_daemon.reports.summary import RunSummary
 from rip_daemon.run.clock import Clock
 from rip_daemon.run.stats import Histogram
@@ -66,6 +66,7 @@ class ControlLoop:
         self.beta = math.nan
         self.u = 0.0                      # the voltage the driver confirmed last (NaN: unknown)
         self.final_u_confirmed: Optional[bool] = None   # set by the final tick
+        self.state_before_stop: Optional[State] = None  # what the run was doing when it was stopped
         self._truth = driver.ground_truth if isinstance(driver, TruthSource) else None
         self._observer_started = False
 
@@ -76,14 +77,21 @@ class ControlLoop:
 
     def request_move(self, angle: float) -> tuple[Optional[str], float, float]:
         """Move the arm to `angle` (rad, absolute), shaped as configured: (refusal or None, the
-        seconds until the arm starts moving, its duration). Asked between ticks (the socket's poll)."""
-        sup = self.supervisor
-        refusal = sup.move_refusal(angle)
-        if refusal is not None:
-            return refusal, 0.0, 0.0
+        seconds until the pendulum starts leaning into it, its duration). Asked between ticks
+        (the socket's poll); the supervisor says whether it may run."""
+        sup, reference = self.supervisor, self.reference
         now = self.t - sup.engaged_at if sup.engaged_at is not None else 0.0
-        start, duration = self.reference.move_to(angle, now)
-        return None, start - now, duration
+        segment, waiting = reference.preview(angle, now) if math.isfinite(angle) else (None, 0)
+        refusal = sup.move_refusal(angle, segment.level if segment is not None else 0.0, reference.shaped)
+        if refusal is None and waiting >= MAX_PENDING_MOVES:
+            refusal = f"{waiting} moves are already waiting to run (at most {MAX_PENDING_MOVES})"
+        if refusal is None and segment is not None and segment.plan is not None:
+            table = segment.plan.table
+            refusal = sup.plan_refusal(float(abs(table[:, 1]).max()), float(abs(table[:, 4]).max()))
+        if refusal is not None or segment is None:
+            return refusal, 0.0, 0.0
+        reference.take(segment, now)
+        return None, segment.start - now, segment.plan.duration_s if segment.plan is not None else 0.0
 
     @property
     def reference_segment(self) -> Optional[tuple[int, float]]:
@@ -92,7 +100,7 @@ class ControlLoop:
 
     @property
     def target(self) -> Optional[float]:
-        """Where the arm ends once the planned moves have run (rad); None until balancing."""
+        """Where the arm ends once the planned moves have run (rad); None while not balancing."""
         return self.reference.target if self._was_balancing else None
 
     def request_stop(self, reason: str) -> None:
@@ -228,6 +236,7 @@ class ControlLoop:
         wall_started = time.perf_counter()
         u = self._cut(t)  # first: nothing below may stand between the stop and 0 V
         self.final_u_confirmed = u == 0.0
+        self.state_before_stop = self.supervisor.state
         self.supervisor.stop(self.stop_reason or "stopped")
         try:
             alpha, beta = self.driver.read()

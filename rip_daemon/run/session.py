@@ -14,6 +14,7 @@ from typing import Callable, Literal, Optional, Sequence
 
 import numpy as np
 
+from furuta import FurutaDynamics
 from furuta.linear import ModelError, checked_linearise
 from hal import Driver, DriverContext, create_driver, driver_config_class
 from hal.errors import first_line
@@ -77,9 +78,13 @@ def with_sim_driver(config: Config, initial_state: Optional[Sequence[float]] = N
 
 
 def default_duration(config: Config) -> float:
-    """Long enough to see every step settle: the last step plus 10 s (10 s without steps)."""
-    steps = config.reference.steps
-    return (max(s.at for s in steps) + 10.0) if steps else 10.0
+    """Long enough to see every step settle and every sim push recovered from: the last of them
+    plus 10 s (10 s without any)."""
+    times = [s.at for s in config.reference.steps]
+    sim = config.driver.sections.get("sim")
+    if sim is not None:
+        times += [p.at + p.duration for p in sim.pushes]
+    return (max(times) + 10.0) if times else 10.0
 
 
 @dataclass
@@ -146,6 +151,10 @@ def build_session(config: Config, clock: Clock, *, engage_at_once: bool = False,
     """
     design = design or design_from_config(config)
     limit = config.limits.voltage
+    if (config.controller.swing_up is not None and config.driver.kind == "sim"
+            and config.driver.settings.dynamics == "linear"):
+        raise ConfigError("driver.sim.dynamics", "controller.swing_up needs the nonlinear plant: the linear one is "
+                                                 "only the upright's neighbourhood (drop --plant linear)")
     context = DriverContext(clock=clock.now, voltage_limit=limit, period_s=config.period_s)
     driver = create_driver(config.driver.kind, config.driver.settings, context)
     schedule = StepSchedule(config.reference.steps)
@@ -155,7 +164,8 @@ def build_session(config: Config, clock: Clock, *, engage_at_once: bool = False,
                             max_consecutive_overruns=config.loop.max_consecutive_overruns,
                             on_change=on_state_change, on_fault=on_fault,
                             pendulum_check=_pendulum_check(design, config),
-                            swing_up=config.controller.swing_up)
+                            swing_up=config.controller.swing_up,
+                            pendulum_energy=FurutaDynamics(config.plant).pendulum_energy)
     if controller_factory is None:
         controller = default_controller(config, design)
     else:

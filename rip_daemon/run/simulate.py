@@ -56,6 +56,8 @@ def run_simulation(config: Config, *, duration: Optional[float] = None, plant: O
         "fault_kind": sup.first.kind.key if sup.first is not None else None,
         "final_state": sup.state,
         "final_u_confirmed": loop.final_u_confirmed,
+        "state_before_stop": loop.state_before_stop,
+        "fault_latched": sup.latched,
         "swing_up": config.controller.swing_up is not None,
         "swing_up_s": sup.first_catch_t,
         "catches": sup.catches,
@@ -67,19 +69,27 @@ def run_simulation(config: Config, *, duration: Optional[float] = None, plant: O
     return plain(result)
 
 
+def _fell_text(result: dict[str, Any]) -> str:
+    if not result["fell"]:
+        return "no"
+    first = result["fault"] if result["fault_kind"] == "fall" else None
+    return f"yes, {result['falls']} time(s)" + (f" (first: {first})" if first else "")
+
+
 def simulation_text(result: dict[str, Any]) -> str:
     """A few lines for a person reading the terminal."""
     lines = [
         f"simulated {result['duration_s']:g} s ({result['ticks']} ticks, {result['plant']} plant) "
         f"in {result['wall_s']:.2f} s: {result['realtime_factor']:.0f}x real time",
-        f"fell: {'yes' if result['fell'] else 'no'}; fault: {result['fault'] or 'none'}; "
-        f"max |beta| {result['max_abs_beta']:.3f} rad; max |u| {result['max_abs_u']:.2f} V; "
-        f"saturated {100 * result['saturated_fraction']:.2f} % of ticks",
+        f"ended {result['state_before_stop']}; fell: {_fell_text(result)}; latched fault: "
+        f"{result['fault'] if result['fault_latched'] else 'none'}",
+        f"max |beta| while balancing {result['max_abs_beta']:.3f} rad; max |u| {result['max_abs_u']:.2f} V; "
+        f"saturated {100 * result['saturated_fraction']:.2f} % of the balancing ticks",
     ]
     if result.get("swing_up"):
         lines.append(f"swing-up: caught after {result['swing_up_s']:.2f} s; {result['catches']} catch(es), "
                      f"{result['falls']} fall(s)" if result["swing_up_s"] is not None else
-                     "swing-up: never caught")
+                     f"swing-up: never caught in the {result['duration_s']:g} s simulated")
     i = result["integrals"]
     lines.append(f"integrals: (alpha-r)^2 {i['x1_sq']:.4g}, beta^2 {i['x2_sq']:.4g}, |u| {i['u_abs']:.4g}, u^2 {i['u_sq']:.4g}")
     for s in result["steps"]:

@@ -10,8 +10,8 @@ any --(bad reading, driver error, overrun burst, non-finite output)--> fault (la
 any --(stop)--> stopped
 
 The loop only reports what happened (a reading, a missed reading, a driver error, how late a
-tick was) and asks `output()` what to write; outside `balancing` that is 0 V, in the very tick
-the state changes. Every fault is a `Fault` of a `FaultKind`, which says whether it latches and
+tick was) and asks `output()` what to write: the controller's voltage in `balancing` and
+`swinging_up`, else 0 V, in the very tick the state changes. Every fault is a `Fault` of a `FaultKind`, which says whether it latches and
 which exit code a run that ends on it has.
 """
 
@@ -29,7 +29,16 @@ from rip_daemon.safety.pendulum_check import FrozenPendulumCheck
 
 _RATE_FILTER_S = 0.05  # time constant of the "held still" rate estimate
 _ATTEMPT_WINDOW_S = 60.0  # swing_up.max_attempts_per_minute counts the starts in this window
-MOVE_MARGIN_RAD = 0.25    # a run-time move must end this far inside limits.arm_angle (its overshoot)
+# A swing-up starts only with the arm within this fraction of limits.arm_angle: pumping swings it
+# about 1-2 rad either way, and the pump brakes from 0.85 of the limit.
+SWING_START_ARM_FRACTION = 0.5
+# Normalised pendulum energy (0 upright at rest) above which a pass through the catch angle is too
+# fast to catch: the pump aims at most 0.4 above (energy_margin plus its largest boost).
+CATCH_ENERGY_MAX = 0.5
+# A run-time move must end within this fraction of limits.arm_angle: where the swing-up pump
+# starts braking, so a fall after a move leaves the pump room to stop the arm.
+MOVE_ARM_FRACTION = 0.85
+MAX_RAW_MOVE_RAD = 1.0    # without shaping a move is a raw step; the paper's LQR follows about 1.4 rad
 
 class _Hold:
     """How long a condition has held without a break, tick by tick."""
@@ -58,7 +67,8 @@ class Supervisor:
                  max_consecutive_overruns: int = 3, on_change: StateChange | None = None,
                  on_fault: FaultSeen | None = None,
                  pendulum_check: FrozenPendulumCheck | None = None,
-                 swing_up: SwingUpConfig | None = None) -> None:
+                 swing_up: SwingUpConfig | None = None,
+                 pendulum_energy: Callable[[float, float], float] | None = None) -> None:
         self.limits = limits
         self.period_s = period_s
         self.engage_hold = limits.engage_hold
@@ -90,6 +100,8 @@ class Supervisor:
         self._swing = swing_up
         self._swing_allowed = swing_up is not None  # on_fall: wait ends it at the first fall
         self._swing_starts: deque[float] = deque()
+        self._energy = pendulum_energy           # (beta, beta') -> normalised energy, for the catch
+        self._swing_started = 0.0
         self.catches = 0                         # swinging_up -> balancing hand-overs
         self.first_catch_t: Optional[float] = None
 
@@ -126,6 +138,7 @@ class Supervisor:
             return self.fault(t, FaultKind.IMPLAUSIBLE_READING, f"alpha={alpha}, beta={beta} (not a number)")
         prev = self._prev
         self._prev = (alpha, beta)
+        db_rate = math.nan
         if prev is not None:
             da = alpha - prev[0]
             db = math.remainder(beta - prev[1], 2.0 * math.pi)  # beta wraps at +/-pi when hanging
@@ -134,6 +147,7 @@ class Supervisor:
                 return self.fault(t, FaultKind.IMPLAUSIBLE_READING,
                                   f"angle jumped by {max(abs(da), abs(db)):.3f} rad in one tick (limit {jump:g} rad)")
             self._update_still(da, db)
+            db_rate = db / self.period_s
             frozen = None
             if self.state is State.BALANCING:
                 frozen = self._frozen(t, alpha, beta, da, db, u_applied)
@@ -153,22 +167,27 @@ class Supervisor:
                 self._engage(t, f"pendulum upright (beta={beta:.3f} rad)")
             return self.state
         if self.state is State.SWINGING_UP:
+            swing = self._swing
             if abs(alpha) > self.limits.arm_angle:
                 return self.fault(t, FaultKind.ARM_LIMIT, f"|alpha| = {abs(alpha):.3f} rad > limits.arm_angle "
                                                           f"{self.limits.arm_angle:g}")
-            if abs(beta) < self._swing.catch_angle:  # type: ignore[union-attr]
+            if t - self._swing_started >= swing.max_swing_time - 1e-9:  # type: ignore[union-attr]
+                return self.fault(t, FaultKind.SWING_UP_ATTEMPTS,
+                                  f"pumping for {swing.max_swing_time:g} s without a catch "  # type: ignore[union-attr]
+                                  "(controller.swing_up.max_swing_time)")
+            if abs(beta) < swing.catch_angle and self._catchable(beta, db_rate):  # type: ignore[union-attr]
                 self.catches += 1
                 if self.first_catch_t is None:
                     self.first_catch_t = t
                 self._engage(t, f"caught (beta={beta:.3f} rad)")
             return self.state
+        if abs(alpha) > self.limits.arm_angle:  # first: a fall past the arm limit must not start a swing-up
+            return self.fault(t, FaultKind.ARM_LIMIT, f"|alpha| = {abs(alpha):.3f} rad > limits.arm_angle "
+                                                      f"{self.limits.arm_angle:g}")
         if abs(beta) > self.limits.pendulum_angle:
             self.falls += 1
             return self.fault(t, FaultKind.FALL, f"|beta| = {abs(beta):.3f} rad > limits.pendulum_angle "
                                                  f"{self.limits.pendulum_angle:g}")
-        if abs(alpha) > self.limits.arm_angle:
-            return self.fault(t, FaultKind.ARM_LIMIT, f"|alpha| = {abs(alpha):.3f} rad > limits.arm_angle "
-                                                      f"{self.limits.arm_angle:g}")
         return self.state
 
     def on_missed_reading(self, t: float, held: tuple[float, float], u_applied: float) -> tuple[float, float]:
@@ -218,20 +237,35 @@ class Supervisor:
             return 0.0
         return u
 
-    def move_refusal(self, angle: float) -> Optional[str]:
-        """Why a run-time move to `angle` (rad) may not start now, or None when it may."""
+    def move_refusal(self, angle: float, start: float, shaped: bool) -> Optional[str]:
+        """Why a run-time move from `start` to `angle` (rad) may not be planned now, or None."""
         if not math.isfinite(angle):
             return f"the angle must be a finite number of radians, got {angle!r}"
         if self.state is not State.BALANCING:
-            return f"moves are taken only while balancing; the daemon is {self.state}"
-        bound = self.limits.arm_angle - MOVE_MARGIN_RAD
+            why = f" ({self.fault_reason})" if self.state is State.FAULT and self.fault_reason else ""
+            return f"moves are taken only while balancing; the daemon is {self.state}{why}"
+        bound = MOVE_ARM_FRACTION * self.limits.arm_angle
         if abs(angle) > bound:
-            return (f"|{angle:g}| rad is beyond limits.arm_angle {self.limits.arm_angle:g} minus a "
-                    f"{MOVE_MARGIN_RAD:g} rad margin ({bound:g} rad)")
+            return (f"|{angle:g}| rad is beyond {MOVE_ARM_FRACTION:g} of limits.arm_angle {self.limits.arm_angle:g} "
+                    f"({bound:.4g} rad; the rest is the swing-up pump's braking room)")
+        if not shaped and abs(angle - start) > MAX_RAW_MOVE_RAD:
+            return (f"a move of {abs(angle - start):.3f} rad without reference.shaping is a raw step, and raw steps "
+                    f"over {MAX_RAW_MOVE_RAD:g} rad are refused (the LQR alone topples on about 1.4 rad)")
+        return None
+
+    def plan_refusal(self, max_abs_beta: float, max_abs_u: float) -> Optional[str]:
+        """Why a planned move may not run: its nominal lean or voltage leaves too little margin."""
+        lim = self.limits
+        if max_abs_beta > 0.5 * lim.pendulum_angle:
+            return (f"the move needs a lean of {max_abs_beta:.3f} rad, over half of limits.pendulum_angle "
+                    f"{lim.pendulum_angle:g}: lower reference.shaping.max_acceleration")
+        if max_abs_u > 0.8 * lim.voltage:
+            return (f"the move needs {max_abs_u:.2f} V fed forward, over 0.8 of limits.voltage {lim.voltage:g}: "
+                    "lower reference.shaping.max_acceleration or max_velocity")
         return None
 
     def fault(self, t: float, kind: FaultKind, detail: str) -> State:
-        """Enter `fault` (0 V from this tick on); a latched fault lasts until stop and keeps its
+        """Enter `fault` (0 V from this tick on, or `swinging_up` after a fall with on_fall: swing_up); a latched fault lasts until stop and keeps its
         reason, unless the output itself is unconfirmed: that one supersedes it."""
         if self.state is State.STOPPED or (self.latched and kind is not FaultKind.OUTPUT_UNCONFIRMED):
             return self.state
@@ -274,17 +308,26 @@ class Supervisor:
                               f"{len(starts)} swing-ups in the last {_ATTEMPT_WINDOW_S:g} s "
                               f"(controller.swing_up.max_attempts_per_minute {allowed})")
         starts.append(t)
+        self._swing_started = t
         self._beta_still_since = self._alpha_still_since = t
         self._upright.since = None
         self._change(State.SWINGING_UP, why)
         return self.state
+
+    def _catchable(self, beta: float, beta_rate: float) -> bool:
+        """Slow enough to catch: the pendulum's energy (from the last two readings) at most
+        CATCH_ENERGY_MAX above the upright's. One flying through the top is left to the pump,
+        which takes energy out, instead of being caught and falling again a few ticks later."""
+        if self._energy is None:
+            return True
+        return math.isfinite(beta_rate) and self._energy(beta, beta_rate) <= CATCH_ENERGY_MAX
 
     def _may_start_swing(self, t: float, alpha: float, beta: float) -> bool:
         """Hanging within swing_up.start_angle and held nearly still for engage_hold: a service
         that restarts while the pendulum still swings must not lunge at it."""
         lim = self.limits
         hanging = (abs(math.remainder(beta - math.pi, 2.0 * math.pi)) < self._swing.start_angle  # type: ignore[union-attr]
-                   and abs(alpha) < lim.arm_angle)
+                   and abs(alpha) < SWING_START_ARM_FRACTION * lim.arm_angle)
         if self._engage_at_once:
             self._engage_at_once = not hanging
             return hanging

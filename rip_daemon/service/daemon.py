@@ -73,7 +73,8 @@ def move_reply(loop: ControlLoop, angle: float, log: Any, live: Optional[LiveTel
     log.info("move", angle=angle, starts_in_s=round(starts_in, 3), duration_s=round(duration, 3), target=loop.target)
     if live is not None:
         live.event(loop.t, "move", f"move to {angle:+.4f} rad: starts in {starts_in:.2f} s, takes {duration:.2f} s")
-    return {"ok": True, "angle": angle, "starts_in_s": starts_in, "duration_s": duration}
+    return {"ok": True, "angle": angle, "starts_in_s": starts_in, "duration_s": duration,
+            "shaped": loop.reference.shaped}
 
 
 @dataclass

@@ -7,7 +7,8 @@ line holding {"ok": true, ...} or {"ok": false, "error": "..."}:
 
     {"cmd": "status"}  ->  {"ok": true, "status": {...}}
     {"cmd": "stop"}    ->  {"ok": true}            (the loop is asked to stop)
-    {"cmd": "move", "angle": 1.5}  ->  {"ok": true, "start_s": .., "duration_s": ..}  or a refusal
+    {"cmd": "move", "angle": 1.5}  ->  {"ok": true, "angle", "starts_in_s", "duration_s", "shaped"}
+                                       or {"ok": false, "error": "<why it was refused>"}
 
 Every resource a client can consume is bounded: simultaneous clients, accepts, bytes read and
 requests handled per tick, request length, unread reply bytes, and idle time. A client that

@@ -32,7 +32,8 @@ class Commands:
             return error_reply('a request must be a JSON object such as {"cmd": "status"}')
         cmd = request.get("cmd")
         if not isinstance(cmd, str):
-            return error_reply('missing "cmd": expected {"cmd": "status"} or {"cmd": "stop"}')
+            return error_reply('missing "cmd": expected {"cmd": "status"}, {"cmd": "stop"} or '
+                               '{"cmd": "move", "angle": rad}')
         if cmd == "status":
             return self._guarded("status", lambda: {"ok": True, "status": self._status()})
         if cmd == "stop":
