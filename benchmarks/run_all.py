@@ -241,10 +241,11 @@ def render() -> str:
     if rec:
         r = rec["result"]
         lines += ["## A full-turn move, shaped (issue 11)", "", f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
-                  "| case | 2-98 % (s) | max \\|beta\\| (rad) | max \\|u\\| (V) | error 4 s after (rad) | fault | goal met |",
-                  "|---|---|---|---|---|---|---|"]
+                  "| case | 2-98 % (s) | overshoot (rad) | max \\|beta\\| (rad) | max \\|u\\| (V) | error 4 s after (rad) | fault | goal met |",
+                  "|---|---|---|---|---|---|---|---|"]
         for name, c in r["cases"].items():
-            lines.append(f"| {name} | {c['t_2_98_s'] if c['t_2_98_s'] is not None else '-'} | {c['max_abs_beta_rad']} | "
+            lines.append(f"| {name} | {c['t_2_98_s'] if c['t_2_98_s'] is not None else '-'} | {c['overshoot_rad']} | "
+                         f"{c['max_abs_beta_rad']} | "
                          f"{c['max_abs_u_v']} | {c['final_error_rad'] if c['final_error_rad'] is not None else '-'} | "
                          f"{cell(c['fault'] or 'none')} | "
                          f"{'yes' if c['meets_goal'] else 'no'} |")

@@ -103,6 +103,7 @@ def run_move(config: Config, feedforward: bool = True) -> dict[str, Any]:
         "t_2_98_s": round(t_2_98, 3) if t_2_98 is not None and finished else None,
         "max_abs_beta_rad": round(float(np.max(np.abs([math.remainder(r[2], 2 * math.pi) for r in rows]))), 4),
         "max_abs_u_v": round(max(abs(r[3]) for r in rows), 3),
+        "overshoot_rad": round(float(max(0.0, np.max(alpha) - DISTANCE)), 4),
         "final_error_rad": round(float(abs(alpha[-1] - DISTANCE)), 4) if finished else None,
         "planned_move_s": round(move_s, 3),
         "fault": sup.first_fault,

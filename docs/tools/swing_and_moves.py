@@ -151,22 +151,29 @@ def results_block(show: dict) -> str:
     lines += [f"**Swing-up** ({s['trials']} rigs, seed {s['seed']}): balanced within {s['criteria']['swing_up_within_s']:g} s "
               f"with |u| and the arm within their limits in **{s['swing_up_goal_met']} of {s['trials']}**; "
               f"balanced again within {s['criteria']['recover_within_s']:g} s of a push in "
-              f"**{s['recovered_after_push']} of {s['trials']}**.", ""]
+              f"**{s['recovered_after_push']} of {s['trials']}**. After the hard push (a stress test beyond "
+              f"the goal): {s['recovered_after_hard_push']} of {s['trials']}.", ""]
     rows = []
     for name, key in (("first catch (s)", "catch_s"), ("balanced from (s)", "balanced_at_s"),
-                      ("arm travel while swinging up (rad)", "arm_travel_rad"), ("back up after the push (s)", "recovery_s")):
+                      ("arm travel while swinging up (rad)", "arm_travel_rad"), ("back up after the push (s)", "recovery_s"),
+                      ("back up after the hard push (s)", "hard_push_recovery_s")):
         d = s[key]
         rows.append([name, d["min"], d["p50"], d["p95"], d["max"]])
     lines += [md_table(["", "min", "median", "p95", "max"], rows), ""]
     fell = [r for r in s["runs"] if r["fault"]]
     lines += [f"Runs with a fall before they balanced: {len(fell)}"
               + (" (" + "; ".join(f"rig {r['index']}: {cell(r['fault'])}" for r in fell) + ")" if fell else "") + ".", ""]
-    rows = [[name, cell(c["t_2_98_s"]), c["max_abs_beta_rad"], c["max_abs_u_v"],
+    hard = [r for r in s["runs"] if not r["hard_push"]["goal_met"]]
+    if hard:
+        lines += ["Not back up after the hard push: " + "; ".join(
+            f"rig {r['index']} ({cell(r['hard_push']['latched_fault'] or 'not balanced in time')}, the arm reached "
+            f"{r['hard_push']['max_abs_arm_rad']} rad)" for r in hard) + ".", ""]
+    rows = [[name, cell(c["t_2_98_s"]), c["overshoot_rad"], c["max_abs_beta_rad"], c["max_abs_u_v"],
              cell(c["final_error_rad"]), cell(c["fault"] or "none"), "yes" if c["meets_goal"] else "no"]
             for name, c in m["cases"].items()]
     lines += ["**A full turn (2 pi)**, goal: 2-98 % in 1.6 s or less, |beta| < 0.1 rad, |u| <= 10 V, within 0.02 rad:",
-              "", md_table(["case", "2-98 % (s)", "max abs beta (rad)", "max abs u (V)", "error 4 s after (rad)",
-                            "fault", "goal"], rows), ""]
+              "", md_table(["case", "2-98 % (s)", "overshoot (rad)", "max abs beta (rad)", "max abs u (V)",
+                            "error 4 s after (rad)", "fault", "goal"], rows), ""]
     r = m["shipped_on_rigs"]
     lines += [f"The shipped shaping on {r['rigs']} rigs within +/-10 % (not part of the goal): meets it on "
               f"{r['meets_goal']}; at worst 2-98 % {r['t_2_98_s_max']} s, |beta| {r['max_abs_beta_rad_max']} rad, "
