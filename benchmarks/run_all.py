@@ -33,6 +33,7 @@ SHORT = {
     "identify_sim": ["benchmarks/identify_sim.py", "--trials", "5"],
     "swing_up": ["benchmarks/swing_up.py"],
     "shaping": ["benchmarks/shaping.py"],
+    "live_latency": ["benchmarks/live_latency.py", "--rounds", "3", "--seconds", "20"],
 }
 LONG = {
     "run_10min": ["benchmarks/soak.py", "--seconds", "600"],
@@ -254,6 +255,21 @@ def render() -> str:
                   f"|u| <= {r['goal']['voltage']:g} V, final error <= {r['goal']['final_error_rad']} rad. The shipped shaping "
                   f"on {g['rigs']} rigs within +/-10 %: {g['meets_goal']} meet it (worst |beta| {g['max_abs_beta_rad_max']} rad, "
                   f"worst final error {g['final_error_rad_max']} rad).", ""]
+    rec = load("live_latency")
+    if rec:
+        r = rec["result"]
+        lines += ["## Loop latency while streaming to viewers (issue 12)", "",
+                  f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+                  f"{r['rounds']} rounds of {r['seconds']:g} s each way, alternating, on {r['cores']} cores: latency p99 "
+                  f"median {f(r['p99_us_plain_median'])} us with no live telemetry, {f(r['p99_us_live_median'])} us with "
+                  f"a subscribed Foxglove client and UDP streaming; ratio {r['ratio_live_over_plain']} "
+                  f"(goal <= {r['goal_ratio']}: {'met' if r['meets_goal'] else 'not met'}).", "",
+                  "| live | p99 (us) | overruns | dropped | Foxglove messages | UDP samples |", "|---|---|---|---|---|---|"]
+        for run_ in r["runs"]:
+            lines.append(f"| {'yes' if run_['live'] else 'no'} | {f(run_['latency_us_p99'])} | {run_['overruns']} | "
+                         f"{run_['dropped']} | {run_['foxglove_messages'] if run_['foxglove_messages'] is not None else '-'} | "
+                         f"{run_['udp_samples'] if run_['udp_samples'] is not None else '-'} |")
+        lines.append("")
     for name, title in (("run_10min", "Ten minutes at 200 Hz (issues 3, 9)"),
                         ("soak_1h", "One-hour soak with a random disturbance and encoder noise (issues 5, 9)"),
                         ("run_10min_tolerant", "Ten minutes at 200 Hz, overrun fault after 50 late ticks in a row"),

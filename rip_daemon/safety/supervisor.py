@@ -107,6 +107,16 @@ class Supervisor:
 
     # ----- what status and the exit code read ------------------------------------------
     @property
+    def swing_up(self) -> Optional[SwingUpConfig]:
+        """The swing-up settings, None when it is not configured."""
+        return self._swing
+
+    @property
+    def swing_allowed(self) -> bool:
+        """Whether a hanging pendulum would be swung up now (on_fall: wait ends it at a fall)."""
+        return self._swing_allowed
+
+    @property
     def fault_reason(self) -> Optional[str]:
         """The latest fault's sentence (a latched fault keeps its first reason)."""
         return self.latest.reason if self.latest is not None else None

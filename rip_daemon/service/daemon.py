@@ -9,6 +9,7 @@ and the socket removed.
 from __future__ import annotations
 
 import signal
+import sys
 from dataclasses import dataclass
 from typing import Any, Optional
 
@@ -20,6 +21,7 @@ from rip_daemon.run.loop import ControlLoop
 from rip_daemon.run.session import Session, build_session, design_from_config
 from rip_daemon.safety.faults import Fault, FaultKind, State
 from rip_daemon.service.control_socket import ControlServer, ControlSocketError
+from rip_daemon.service.console import ConsoleEvents
 from rip_daemon.service.live import LiveTelemetry
 from rip_daemon.service.logs import Throttle, get_logger
 from rip_daemon.service.realtime import RealtimeState, apply_realtime
@@ -131,7 +133,8 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
     try:
         if live is not None:
             live.start()  # likewise: a port that is taken ends the start before the device opens
-        services = [server, notifier] + ([live] if live is not None else [])
+        services = [server, notifier, ConsoleEvents(log, hints=sys.stderr.isatty())]
+        services += [live] if live is not None else []
         session = build_session(config, clock, telemetry_path=config.telemetry.path,
                                 services=services, on_state_change=on_state_change, on_fault=on_fault,
                                 on_overrun=on_overrun, design=design)

@@ -14,17 +14,33 @@ def configure_logging(level: int = logging.INFO, json_lines: bool | None = None)
     """Route structlog to stderr; JSON unless stderr is a terminal (or as `json_lines` says)."""
     if json_lines is None:
         json_lines = not sys.stderr.isatty()
-    renderer = structlog.processors.JSONRenderer() if json_lines else structlog.dev.ConsoleRenderer(colors=False)
+    if json_lines:  # the journal's: full precision, UTC ISO times, as before
+        processors = [structlog.processors.add_log_level, structlog.processors.TimeStamper(fmt="iso", utc=True),
+                      structlog.processors.JSONRenderer()]
+    else:  # a person's: local time of day, numbers rounded
+        processors = [structlog.processors.add_log_level, structlog.processors.TimeStamper(fmt="%H:%M:%S", utc=False),
+                      round_numbers, structlog.dev.ConsoleRenderer(colors=False)]
     structlog.configure(
-        processors=[
-            structlog.processors.add_log_level,
-            structlog.processors.TimeStamper(fmt="iso", utc=True),
-            renderer,
-        ],
+        processors=processors,
         wrapper_class=structlog.make_filtering_bound_logger(level),
         logger_factory=structlog.PrintLoggerFactory(file=sys.stderr),
         cache_logger_on_first_use=False,
     )
+
+
+def _rounded(value: Any) -> Any:
+    if isinstance(value, float):
+        return float(f"{value:.4g}")
+    if isinstance(value, (list, tuple)):
+        return type(value)(_rounded(v) for v in value)
+    if isinstance(value, dict):
+        return {k: _rounded(v) for k, v in value.items()}
+    return value
+
+
+def round_numbers(_logger: Any, _name: str, event: dict[str, Any]) -> dict[str, Any]:
+    """structlog processor: floats to 4 significant digits, for a person reading a terminal."""
+    return {k: _rounded(v) for k, v in event.items()}
 
 
 def get_logger(name: str = "rip-daemon") -> structlog.typing.FilteringBoundLogger:
