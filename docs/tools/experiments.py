@@ -634,18 +634,21 @@ def plot_tracking(config: Config, sweeps: list[dict[str, Any]], substeps: int) -
                      label=sw["criterion"].name)
         axes[1].plot([r["amplitude"] for r in ok], [r["max_abs_beta"] for r in ok], style, ms=3,
                      label=f"tracked ({sw['criterion'].name})")
-        axes[1].plot([r["amplitude"] for r in bad], [r["max_abs_beta"] for r in bad], "r" + style[0], ms=4)
+        axes[1].plot([r["amplitude"] for r in bad], [r["max_abs_beta"] for r in bad], "r" + style[0], ms=4,
+                     label=f"not tracked ({sw['criterion'].name})")
         if sw["limit"] is not None:
             for ax in axes:
-                ax.axvline(sw["limit"], color="tab:green", lw=1, ls=style[1:] or "-")
+                ax.axvline(sw["limit"], color="tab:green", lw=1, ls=style[1:] or "-",
+                           label=f"tracking limit {sw['limit']:g} rad ({sw['criterion'].name})")
     for ax in axes:
         ax.axvline(PAPER_TRACKING_LIMIT_RAD, color="k", lw=1, ls=":", label="paper hardware limit 1.4 rad")
         ax.set_xlabel("step amplitude (rad)")
         ax.grid(True, alpha=0.3)
     axes[0].axhline(PAPER_UNDERSHOOT_AT_LIMIT_RAD, color="gray", lw=1, ls=":", label="paper: 0.3 rad at the limit")
     axes[0].set_ylabel("reverse undershoot (rad), tracked steps")
-    axes[1].axhline(config.limits.pendulum_angle, color="gray", lw=1, ls="--")
-    axes[1].axhline(math.pi / 2, color="gray", lw=1, ls="-.")
+    axes[1].axhline(config.limits.pendulum_angle, color="gray", lw=1, ls="--",
+                    label=f"limits.pendulum_angle {config.limits.pendulum_angle:g} rad")
+    axes[1].axhline(math.pi / 2, color="gray", lw=1, ls="-.", label="pi/2")
     axes[1].set_ylabel("max |beta| (rad); red: not tracked")
     axes[0].legend(fontsize=7)
     axes[1].legend(fontsize=7)
@@ -694,7 +697,7 @@ def run_schedule(opts: Options) -> str:
             from rip_daemon.reports.plot import plot_run
             out = DOCS / "img" / "experiment-schedule.png"
             out.parent.mkdir(parents=True, exist_ok=True)
-            plot_run(csv_path, str(out))
+            plot_run(csv_path, str(out), config)
             img = "img/experiment-schedule.png"
     checks = []
     fine_enc = []

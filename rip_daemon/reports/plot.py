@@ -145,7 +145,7 @@ def plot_run(csv_path: str, output: Optional[str] = None, config: Any = None) ->
     t = data["t"]
     truth = any(not math.isnan(v) for v in data.get("alpha_dot_true", []))
     panels = 5 if truth else 4
-    fig, axes = plt.subplots(panels, 1, figsize=(9, 2.4 * panels + 1), sharex=True)
+    fig, axes = plt.subplots(panels, 1, figsize=(11, 2.4 * panels + 1), sharex=True)
     ax = axes[0]
     ax.plot(t, data["r"], "k--", lw=1, label="r (reference)")
     ax.plot(t, data["alpha"], lw=1.2, label="alpha (arm, measured)")
@@ -180,14 +180,14 @@ def plot_run(csv_path: str, output: Optional[str] = None, config: Any = None) ->
         if states:
             _shade_states(a, t, states)
         a.grid(True, alpha=0.3)
-        a.legend(loc="upper right", fontsize=8)
+        a.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)  # beside the data, never over it
     seen = [s for s in STATE_COLOURS if s in set(states)]
     if seen:
         handles = [plt.Rectangle((0, 0), 1, 1, color=STATE_COLOURS[s]) for s in seen]
         fig.legend(handles, seen, loc="lower center", ncol=len(seen), fontsize=8,
                    title="shaded: state (white: balancing)")
     fig.suptitle(run_title(csv_path, config, design), fontsize=9)
-    fig.tight_layout(rect=(0, 0.05 if seen else 0, 1, 0.97))
+    fig.tight_layout(rect=(0, 0.05 if seen else 0, 1, 0.97))  # tight_layout leaves room for the outside legends
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
