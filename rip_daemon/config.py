@@ -167,6 +167,7 @@ class TelemetryConfig:
     path: Optional[str] = None
     keep: Optional[int] = field(default=None, metadata={"non_negative": True})  # rotated runs kept; None: all
     live: Optional[LiveConfig] = None  # Foxglove and PlotJuggler while it runs (rip_daemon/service/live.py)
+    format: Literal["csv", "mcap"] = "csv"   # mcap: the path must end in .mcap
 
 
 @dataclass(frozen=True)
@@ -303,6 +304,9 @@ def config_from_data(data: Any, source: str = "<memory>") -> Config:
     reference = from_mapping(ReferenceConfig, data.get("reference"), "reference")
     driver = _driver(data["driver"], plant)
     telemetry = from_mapping(TelemetryConfig, data.get("telemetry"), "telemetry")
+    if telemetry.path and (telemetry.path.endswith(".mcap")) != (telemetry.format == "mcap"):
+        raise ConfigError("telemetry.format", f"is {telemetry.format}, but telemetry.path {telemetry.path} "
+                                              f"{'ends' if telemetry.path.endswith('.mcap') else 'does not end'} in .mcap")
     if telemetry.live is not None and telemetry.live.udp is not None:
         try:
             parse_host_port(telemetry.live.udp)

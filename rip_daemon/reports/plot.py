@@ -23,6 +23,8 @@ def read_telemetry(path: str | Path) -> dict[str, list]:
     for an unreadable, empty, foreign or malformed file; OSError passes through.
     """
     name = str(path)
+    if name.endswith(".mcap"):
+        return _read_mcap_columns(name)
     with open(path, newline="", encoding="ascii", errors="strict") as f:
         try:
             reader = csv.reader(_whole_lines(f))
@@ -51,6 +53,26 @@ def read_telemetry(path: str | Path) -> dict[str, list]:
             raise UsageError(f"{name} is not a rip-daemon telemetry CSV (not ASCII text)") from None
         except csv.Error as exc:
             raise UsageError(f"{name} is not a readable CSV ({first_line(exc, 80)})") from None
+    return cols
+
+
+def _read_mcap_columns(name: str) -> dict[str, list]:
+    """An MCAP recording's /rip/state messages as the CSV's columns (a cut-short file: up to the cut)."""
+    from rip_daemon.service.telemetry_mcap import read_mcap
+
+    try:
+        states, _events, _complete = read_mcap(name)
+    except ImportError:
+        raise UsageError("reading an MCAP recording needs the mcap package: pip install 'rip-daemon[live]'") from None
+    if not states:
+        raise UsageError(f"{name} holds no /rip/state messages: not a rip-daemon recording")
+    cols: dict[str, list] = {}
+    for key in states[0]:
+        if key == "timestamp":
+            continue
+        values = [m.get(key) for m in states]
+        cols[key] = values if key in _TEXT else [math.nan if v is None else float(v) for v in values]
+    cols.setdefault("fault", [""] * len(states))
     return cols
 
 

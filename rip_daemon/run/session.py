@@ -34,6 +34,7 @@ from rip_daemon.safety.pendulum_check import FrozenPendulumCheck, PendulumEquati
 from rip_daemon.safety.supervisor import FaultSeen, StateChange, Supervisor
 from rip_daemon.schema import ConfigError
 from rip_daemon.service.telemetry import TelemetryWriter
+from rip_daemon.service.telemetry_mcap import McapTelemetryWriter
 
 PlantKind = Literal["nonlinear", "linear"]
 ControllerFactory = Callable[[Design, float], Controller]  # (design, voltage limit) -> controller
@@ -173,7 +174,8 @@ def build_session(config: Config, clock: Clock, *, engage_at_once: bool = False,
     telemetry = None
     if telemetry_path:
         try:
-            telemetry = TelemetryWriter(telemetry_path, keep=config.telemetry.keep)  # claims the path (lock)
+            writer = McapTelemetryWriter if str(telemetry_path).endswith(".mcap") else TelemetryWriter
+            telemetry = writer(telemetry_path, keep=config.telemetry.keep)  # claims the path (lock)
         except OSError as exc:
             raise ConfigError(telemetry_label, f"cannot write {telemetry_path} ({exc.strerror or exc})") from None
     loop = ControlLoop(driver=driver, controller=controller, schedule=schedule, supervisor=supervisor,

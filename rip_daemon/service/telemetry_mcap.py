@@ -1,0 +1,180 @@
+"""Telemetry as an MCAP recording (`telemetry.format: mcap`): the `/rip/state` topic, one JSON
+message per tick with the CSV's columns, and `/rip/events` (state changes and fault reasons, as
+the rows show them), readable by the `mcap` package and Foxglove.
+
+The same life as the CSV writer (`telemetry.py`): the path is claimed at build time, an earlier
+file is rotated away at `start()`, the loop only appends to a list, a thread writes, `close()`
+writes everything and finishes the file (summary and footer) on every way out. The writer
+thread flushes a finished chunk about once a second, so after a SIGKILL everything up to the last
+flush is in the file: `rip-daemon plot` and `read_mcap` read such a file record by record up to
+where it was cut (the summary a finished file ends with is missing; nothing before it is).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import queue
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+from rip_daemon.service.live import EVENT_SCHEMA, STATE_FIELDS, STATE_SCHEMA
+from rip_daemon.service.telemetry_files import PathLock, rotate
+
+PROFILE = "rip-daemon"
+
+
+class McapTelemetryWriter:
+    """`TelemetryWriter`'s interface, writing MCAP (needs the `mcap` package, the live extra)."""
+
+    def __init__(self, path: str | Path, chunk_rows: int = 200, *, keep: Optional[int] = None,
+                 flush_s: float = 1.0, clock: Callable[[], float] = time.monotonic) -> None:
+        try:
+            import mcap.writer  # noqa: F401 - here, so a missing package is a clear error at build time
+        except ImportError:
+            raise OSError("telemetry.format mcap needs the mcap package: pip install 'rip-daemon[live]'") from None
+        self.path = Path(path)
+        self.keep = keep
+        self.rotated_to: Optional[Path] = None
+        self.deleted: list[Path] = []
+        self.rows = 0
+        self._lock = PathLock.acquire(self.path)
+        self._chunk: list[tuple] = []
+        self._chunk_rows = chunk_rows
+        self._flush_s = flush_s
+        self._now = clock
+        self._due = clock() + flush_s
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._error: Optional[BaseException] = None
+        self._thread: Optional[threading.Thread] = None
+        self._file: Any = None
+        self._writer: Any = None
+        self._closed = False
+        self._epoch = time.time() - time.monotonic()
+
+    def start(self) -> None:
+        if self._closed:
+            raise ValueError(f"telemetry: {self.path} is closed")
+        if self._thread is None:
+            self._begin()
+
+    def _begin(self) -> None:
+        from mcap.writer import CompressionType, Writer
+
+        self.rotated_to, self.deleted = rotate(self.path, self.keep)
+        self._file = open(self.path, "xb")  # noqa: SIM115 - closed by close()
+        writer = Writer(self._file, compression=CompressionType.NONE)
+        writer.start(profile=PROFILE, library="rip-daemon")
+        state = writer.register_schema("rip.State", "jsonschema", json.dumps(STATE_SCHEMA).encode())
+        event = writer.register_schema("rip.Event", "jsonschema", json.dumps(EVENT_SCHEMA).encode())
+        self._state_channel = writer.register_channel("/rip/state", "json", state)
+        self._event_channel = writer.register_channel("/rip/events", "json", event)
+        self._writer = writer
+        self._t0: Optional[float] = None
+        self._last_state: Optional[str] = None
+        self._last_fault: Optional[str] = None
+        self._thread = threading.Thread(target=self._drain, name="telemetry-writer", daemon=True)
+        self._thread.start()
+        self._due = self._now() + self._flush_s
+
+    def record(self, t: float, r: float, alpha: float, beta: float, ad_hat: float, bd_hat: float,
+               u: float, state: str, latency_us: float, compute_us: float,
+               truth: tuple[float, float, float, float] | None, fault: str | None = None) -> None:
+        """One tick (the CSV writer's arguments); the thread encodes it."""
+        self._chunk.append((t, r, alpha, beta, ad_hat, bd_hat, u, str(state), latency_us, compute_us,
+                            *(truth if truth is not None else (None, None, None, None)), fault))
+        self.rows += 1
+        if len(self._chunk) >= self._chunk_rows or self._now() >= self._due:
+            self._queue.put(self._chunk)
+            self._chunk = []
+            self._due = self._now() + self._flush_s
+
+    def close(self) -> None:
+        """Write every row, finish the file (summary, footer), release the lock; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._chunk:
+                self._queue.put(self._chunk)
+                self._chunk = []
+            if self._thread is None and self.rows:
+                self._begin()
+            if self._thread is not None:
+                self._queue.put(None)
+                self._thread.join()
+                try:
+                    self._writer.finish()
+                except Exception as exc:  # noqa: BLE001 - reported below like a write error
+                    self._error = self._error or exc
+                self._file.close()
+        finally:
+            self._lock.release()
+        if self._error is not None:
+            raise OSError(f"telemetry: writing {self.path} failed: {self._error}")
+
+    def _drain(self) -> None:
+        while True:
+            rows = self._queue.get()
+            if rows is None:
+                break
+            if self._error is not None:
+                continue
+            try:
+                for row in rows:
+                    self._write_row(row)
+                self._writer.flush()  # a whole chunk in the file: what a SIGKILL leaves is readable
+            except Exception as exc:  # noqa: BLE001 - reported by close()
+                self._error = exc
+
+    def _write_row(self, row: tuple) -> None:
+        t = row[0]
+        if self._t0 is None:
+            self._t0 = time.monotonic() - t
+        stamp_ns = int((self._epoch + self._t0 + t) * 1e9)
+        message = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                   for k, v in zip(STATE_FIELDS, row[:-1])}
+        message["timestamp"] = stamp_ns / 1e9
+        self._writer.add_message(self._state_channel, stamp_ns, json.dumps(message).encode(), stamp_ns,
+                                 sequence=self.rows)
+        state, fault = row[7], row[-1]
+        if state != self._last_state:
+            self._event(stamp_ns, t, "state", f"{self._last_state or 'start'} -> {state}")
+            self._last_state = state
+        if fault and fault != self._last_fault:
+            self._event(stamp_ns, t, "fault", fault)
+        self._last_fault = fault
+
+    def _event(self, stamp_ns: int, t: float, kind: str, text: str) -> None:
+        data = json.dumps({"t": t, "kind": kind, "text": text, "timestamp": stamp_ns / 1e9}).encode()
+        self._writer.add_message(self._event_channel, stamp_ns, data, stamp_ns)
+
+
+def read_mcap(path: str | Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]], bool]:
+    """(state messages, event messages, complete) of a recording, record by record, so a file cut
+    short by a SIGKILL gives everything before the cut (`complete` False: no footer)."""
+    from mcap.records import Channel, Footer, Message
+    from mcap.stream_reader import StreamReader
+
+    topics: dict[int, str] = {}
+    states: list[dict[str, Any]] = []
+    events: list[dict[str, Any]] = []
+    complete = False
+    with open(path, "rb") as f:
+        try:
+            for record in StreamReader(f, validate_crcs=True).records:
+                if isinstance(record, Channel):
+                    topics[record.id] = record.topic
+                elif isinstance(record, Message):
+                    topic = topics.get(record.channel_id)
+                    if topic == "/rip/state":
+                        states.append(json.loads(record.data))
+                    elif topic == "/rip/events":
+                        events.append(json.loads(record.data))
+                elif isinstance(record, Footer):
+                    complete = True
+        except Exception:  # noqa: BLE001 - the file ends mid-record: what came before stands
+            complete = False
+    return states, events, complete

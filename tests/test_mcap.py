@@ -1,0 +1,98 @@
+"""MCAP recordings (issue 12 section 2): the same rows as the CSV, finished on every way out,
+readable by the mcap package, recoverable after a SIGKILL, and drawn by `plot`."""
+
+from __future__ import annotations
+
+import csv
+import signal
+import time
+
+import pytest
+import yaml
+
+from rip_daemon.config import parse_config
+from rip_daemon.schema import ConfigError
+from rip_daemon.service.telemetry_mcap import read_mcap
+from tests.conftest import PAPER_SIM, REPO
+from tests.daemon_helpers import cli, spawn, stopped_event, wait_for_state, write_config
+
+
+def mcap_config(tmp_path):
+    cfg = write_config(tmp_path)
+    data = yaml.safe_load(cfg.read_text())
+    data["telemetry"] = {"path": str(tmp_path / "run.mcap"), "format": "mcap"}
+    cfg.write_text(yaml.safe_dump(data))
+    return cfg
+
+
+def test_a_recording_holds_the_same_rows_as_the_csv(tmp_path):
+    assert cli("simulate", "--config", str(PAPER_SIM), "--duration", "3", "--telemetry", str(tmp_path / "a.csv")).returncode == 0
+    assert cli("simulate", "--config", str(PAPER_SIM), "--duration", "3", "--telemetry", str(tmp_path / "a.mcap")).returncode == 0
+    with open(tmp_path / "a.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    states, events, complete = read_mcap(tmp_path / "a.mcap")
+    assert complete and len(states) == len(rows) == 601
+    for row, msg in zip(rows[::37], states[::37]):
+        assert msg["t"] == pytest.approx(float(row["t"]), abs=1e-4) and msg["state"] == row["state"]
+        for key in ("alpha", "beta", "u", "alpha_dot_hat", "beta_true"):
+            assert msg[key] == pytest.approx(float(row[key]), abs=1e-4), key  # the CSV rounds u to 1e-4
+    assert events[0]["text"] == "start -> balancing" and events[-1]["text"] == "balancing -> stopped"
+
+
+def test_the_mcap_package_reads_it_with_its_summary(tmp_path):
+    from mcap.reader import make_reader
+
+    path = tmp_path / "b.mcap"
+    assert cli("simulate", "--config", str(PAPER_SIM), "--duration", "2", "--telemetry", str(path)).returncode == 0
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        topics = {c.id: c.topic for c in summary.channels.values()}
+        assert set(topics.values()) == {"/rip/state", "/rip/events"}
+        assert summary.statistics.channel_message_counts[[k for k, v in topics.items() if v == "/rip/state"][0]] == 401
+        schema, channel, message = next(reader.iter_messages(topics=["/rip/state"]))
+        assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+
+
+def test_start_finishes_the_file_on_sigterm_and_rows_equal_ticks(tmp_path):
+    cfg = mcap_config(tmp_path)
+    daemon = spawn("start", "--config", str(cfg))
+    try:
+        wait_for_state(tmp_path / "control.sock", ("balancing",))
+        time.sleep(0.5)
+        daemon.send_signal(signal.SIGTERM)
+        _out, err = daemon.communicate(timeout=30)
+    finally:
+        if daemon.poll() is None:
+            daemon.kill()
+    assert daemon.returncode == 0, err
+    states, _events, complete = read_mcap(tmp_path / "run.mcap")
+    assert complete and len(states) == stopped_event(err)["ticks"] == stopped_event(err)["telemetry_rows"]
+    assert states[-1]["state"] == "stopped" and states[-1]["u"] == 0.0
+
+
+def test_after_a_sigkill_everything_before_the_last_flush_is_there(tmp_path):
+    cfg = mcap_config(tmp_path)
+    daemon = spawn("start", "--config", str(cfg))
+    try:
+        wait_for_state(tmp_path / "control.sock", ("balancing",))
+        time.sleep(2.5)
+        daemon.send_signal(signal.SIGKILL)
+        daemon.communicate(timeout=30)
+    finally:
+        if daemon.poll() is None:
+            daemon.kill()
+    states, _events, complete = read_mcap(tmp_path / "run.mcap")
+    assert not complete  # no summary or footer: it was killed
+    assert len(states) >= 200  # it flushes about once a second: at most the last second is missing
+    ts = [m["t"] for m in states]
+    assert ts[0] == 0.0 and all(abs(b - a - 0.005) < 1e-6 for a, b in zip(ts, ts[1:]))  # whole, in order
+    png = tmp_path / "killed.png"
+    assert cli("plot", str(tmp_path / "run.mcap"), "-o", str(png)).returncode == 0 and png.stat().st_size > 10000
+
+
+def test_format_and_path_must_agree():
+    text = (REPO / "config" / "quickstart.yaml").read_text().replace(
+        "telemetry:\n  path: /tmp/rip-daemon/quickstart.csv", "telemetry:\n  path: /tmp/rip-daemon/quickstart.csv\n  format: mcap")
+    with pytest.raises(ConfigError, match=r"telemetry\.format: is mcap, but telemetry\.path .* does not end in \.mcap"):
+        parse_config(text)
