@@ -54,8 +54,9 @@ def _parser() -> argparse.ArgumentParser:
         where.add_argument("--socket", help=f"the daemon's control socket (default {DEFAULT_SOCKET})")
         where.add_argument("--config", help="use this config file's control.socket")
         if name == "status":
-            c.add_argument("--json", action="store_true", help="print the status as one JSON object")
-            c.add_argument("--watch", action="store_true",
+            form = c.add_mutually_exclusive_group()
+            form.add_argument("--json", action="store_true", help="print the status as one JSON object")
+            form.add_argument("--watch", action="store_true",
                            help="keep showing it: about 10 times a second on a terminal (needs the watch "
                                 "extra, rich), one line a second otherwise; Ctrl-C ends it (exit 0)")
 
@@ -280,7 +281,13 @@ def _talk(args: argparse.Namespace) -> int:
     if getattr(args, "watch", False):
         from rip_daemon.reports.status_watch import watch
 
-        return watch(lambda: request(path, {"cmd": "status"})["status"], ControlSocketError)
+        def fetch() -> dict:
+            answer = request(path, {"cmd": "status"})
+            if not answer.get("ok"):
+                raise ControlSocketError(f"the daemon refused: {answer.get('error')}")
+            return answer["status"]
+
+        return watch(fetch, gone=NotRunningError, failed=ControlSocketError)
     if args.json:
         print(json.dumps(status, indent=2))
     else:

@@ -108,7 +108,12 @@ def test_plot_draws_a_wrapping_pendulum_without_the_square_wave():
 
     from rip_daemon.reports.plot import _wrapped
 
-    hanging = [math.pi - 0.01, math.pi + 0.01, math.pi - 0.01, 0.5]  # across the +/-pi seam and back
-    drawn = _wrapped(hanging)
-    assert drawn[0] == math.pi - 0.01 and math.isnan(drawn[1]) and math.isnan(drawn[2])
-    assert drawn[3] == 0.5 and _wrapped([0.1, 0.2]) == [0.1, 0.2]
+    # a hanging pendulum read across the +/-pi seam, back and forth: one smooth curve near pi
+    readings = [math.pi - 0.01, -math.pi + 0.01, math.pi - 0.01, -math.pi + 0.02]
+    drawn = _wrapped(readings)
+    assert [round(v, 6) for v in drawn] == [round(v, 6) for v in (math.pi - 0.01, math.pi + 0.01, math.pi - 0.01,
+                                                                  math.pi + 0.02)]
+    assert _wrapped([0.1, 0.2]) == [0.1, 0.2] and math.isnan(_wrapped([0.1, math.nan, 0.2])[1])
+    # a full turn over the top keeps counting instead of jumping back
+    turn = [math.remainder(0.5 * k, 2 * math.pi) for k in range(20)]
+    assert all(abs((b - a) - 0.5) < 1e-9 for a, b in zip(_wrapped(turn), _wrapped(turn)[1:]))

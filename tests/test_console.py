@@ -49,9 +49,14 @@ def test_no_hints_for_the_journal(paper_config):
 
 def test_the_hint_says_what_it_waits_for(paper_config):
     sup = Supervisor(paper_config.limits, 0.005)
-    text = waiting_hint(sup, 0.42)
+    text = waiting_hint(sup, 0.0, 0.42)
     assert "|beta| 0.42 rad from upright" in text and "below 0.1 rad held nearly still for 0.5 s" in text
-    assert "no reading" in waiting_hint(sup, float("nan"))
+    assert "swing-up" not in text and "no reading" in waiting_hint(sup, 0.0, float("nan"))
+    from rip_daemon.config import SwingUpConfig
+
+    swinging = Supervisor(paper_config.limits, 0.005, swing_up=SwingUpConfig())
+    text = waiting_hint(swinging, 2.0, 3.0)
+    assert "0.14 rad from the bottom" in text and "|alpha| 2.00 rad under 1.75 rad" in text
 
 
 def test_numbers_are_rounded_for_a_person():

@@ -13,6 +13,8 @@ import pytest
 
 from furuta import FurutaParameters
 from furuta.linear import linearise
+import dataclasses
+
 from rip_daemon.config import ShapingConfig, load_config, parse_config
 from rip_daemon.control.feedforward import plan
 from rip_daemon.control.profiles import min_jerk, s_curve
@@ -224,3 +226,48 @@ def test_move_over_the_socket_moves_the_running_daemon(tmp_path):
     assert float(rows[-2]["r"]) == pytest.approx(1.5)
     assert abs(float(rows[-2]["alpha_true"]) - 1.5) < 0.05  # the rig got there, not only the reference
 
+
+
+def _during_balancing(config, action, at=0.5, seconds=1.0):
+    """Run `action(loop)` from a service poll once the loop time reaches `at` (balancing)."""
+    from rip_daemon.run.clock import VirtualClock
+    from rip_daemon.run.session import build_session
+
+    out = {}
+
+    class Once:
+        def poll(self, loop):
+            if "result" not in out and loop.t >= at:
+                out["result"] = action(loop)
+
+    build_session(config, VirtualClock(), engage_at_once=True, services=[Once()]).run(seconds)
+    return out["result"]
+
+
+def test_a_refused_move_is_never_planned(paper_config):
+    shaped = dataclasses.replace(paper_config, reference=dataclasses.replace(
+        paper_config.reference, steps=(), shaping=ShapingConfig(kind="s_curve")))
+
+    def action(loop):
+        planner = loop.reference._planner
+        before = len(planner._plans)
+        refusals = [loop.request_move(angle)[0] for angle in (2000.0, -100.0, math.inf)]
+        after_refused = len(planner._plans)
+        taken = loop.request_move(0.5)[0]
+        return before, refusals, after_refused, taken, len(planner._plans)
+
+    before, refusals, after_refused, taken, after = _during_balancing(shaped, action)
+    assert all(r is not None for r in refusals) and after_refused == before  # nothing planned for them
+    assert taken is None and after == before + 1
+
+
+def test_raw_moves_are_measured_from_the_arm_and_wait_for_it_to_settle(paper_config):
+    raw = dataclasses.replace(paper_config, reference=dataclasses.replace(paper_config.reference, steps=()))
+
+    def action(loop):
+        return loop.request_move(0.9)[0], loop.request_move(1.8)[0], loop.request_move(-0.5)[0]
+
+    first, second, third = _during_balancing(raw, action)
+    assert first is None                      # a raw step of 0.9 rad from where the arm is: taken
+    assert "raw step" in second               # another 0.9 on top: 1.8 rad from the arm, refused
+    assert "settled" in third or "raw step" in third  # the arm has not followed the first yet

@@ -25,6 +25,33 @@ def test_voltage_bar_is_centred_and_scaled_to_the_limit():
     assert "?" in voltage_bar(None, 10.0) and "?" in voltage_bar(1.0, None)
 
 
+def test_a_daemon_that_stops_answering_ends_the_watch_with_exit_1():
+    from rip_daemon.reports.status_watch import watch
+
+    class Gone(Exception):
+        pass
+
+    class Hung(Exception):
+        pass
+
+    def fetch():
+        raise Hung("rip-daemon on /x did not answer within 2 s")
+
+    import io
+    assert watch(fetch, gone=Gone, failed=Hung, out=io.StringIO(), terminal=False, sleep=lambda s: None) == 1
+
+    def gone():
+        raise Gone("no rip-daemon is running")
+
+    out = io.StringIO()
+    assert watch(gone, gone=Gone, failed=Hung, out=out, terminal=False) == 0 and "the watch ends" in out.getvalue()
+
+
+def test_json_and_watch_do_not_go_together():
+    proc = cli("status", "--json", "--watch")
+    assert proc.returncode == 2 and "not allowed with argument" in proc.stderr
+
+
 def test_without_a_terminal_one_line_a_second_until_the_daemon_ends(tmp_path):
     cfg = write_config(tmp_path)
     sock = tmp_path / "control.sock"

@@ -400,3 +400,44 @@ def test_start_swings_up_with_no_hand_in_real_time(tmp_path):
     assert states[0] in ("waiting_upright", "swinging_up") and "swinging_up" in states and "balancing" in states
     assert rows[-1]["state"] == "stopped" and float(rows[-1]["u"]) == 0.0
     assert max(abs(float(r["u"])) for r in rows) <= 10.0
+
+
+def test_a_fall_with_the_arm_far_out_waits_instead_of_pumping(swing_config):
+    sup = _supervisor(swing_config.limits)
+    t = _feed(sup, 0.0, 0.6, lambda _t: (0.0, math.pi))
+    t = _ramp(sup, t, (0.0, math.pi), (0.0, 0.1), 20)
+    assert sup.state is State.BALANCING
+    far = 0.6 * swing_config.limits.arm_angle  # beyond half the arm limit: no room to pump
+    t = _ramp(sup, t, (0.0, 0.1), (far, 0.5), 40)
+    t = _ramp(sup, t, (far, 0.5), (far, 0.7), 4)
+    assert sup.state is State.FAULT and not sup.latched and sup.output(t, 3.0) == 0.0  # a fall, then the hold-off
+
+
+def test_a_missed_reading_is_never_a_catch(swing_config):
+    sup = Supervisor(swing_config.limits, 0.005, swing_up=SwingUpConfig(),
+                     pendulum_energy=FurutaDynamics(swing_config.plant).pendulum_energy)
+    t = _feed(sup, 0.0, 0.6, lambda _t: (0.0, math.pi))
+    t = _ramp(sup, t, (0.0, math.pi), (0.0, 0.45), 30)
+    # inside the catch angle at 16 rad/s, then the driver misses a reading: the held one has no rate
+    sup.observe(t, 0.0, 0.37, 3.0)
+    sup.on_missed_reading(t + 0.005, (0.0, 0.37), 3.0)
+    assert sup.state is State.SWINGING_UP and sup.catches == 0
+
+
+def test_an_energy_margin_no_catch_could_take_is_refused(swing_config):
+    swing = dataclasses.replace(swing_config.controller.swing_up, energy_margin=0.25)
+    config = dataclasses.replace(swing_config, controller=dataclasses.replace(swing_config.controller, swing_up=swing))
+    with pytest.raises(ConfigError, match=r"controller\.swing_up\.energy_margin: must be below 0\.2"):
+        run_simulation(config, duration=1.0)
+
+
+def test_simulate_names_the_latched_fault_not_the_first_fall(swing_config):
+    swing = dataclasses.replace(swing_config.controller.swing_up, max_attempts_per_minute=1)
+    config = dataclasses.replace(swing_config, controller=dataclasses.replace(swing_config.controller, swing_up=swing))
+    config = with_sim(with_sim_driver(config), pushes=(PushConfig(at=4.5, torque=0.02, duration=0.1),))
+    result = run_simulation(config, duration=7.0)
+    assert result["fault"].startswith("fall") and result["fault_latched"]
+    assert result["latched_fault"].startswith("swing-up attempts")
+    from rip_daemon.run.simulate import simulation_text
+
+    assert "latched fault: swing-up attempts" in simulation_text(result)

@@ -96,6 +96,7 @@ class Segment(NamedTuple):
     plan: Any
     to: float
     move: bool = False
+    number: int = 0   # 1, 2, ... within an engagement
 
 
 class Reference:
@@ -113,6 +114,8 @@ class Reference:
         self.schedule = schedule
         self._planner = planner
         self._moved = False
+        self._numbered = 0
+        self._engagements = -1  # the construction's engage() is not one
         self._segments: list[Segment] = []
         self._starts: list[float] = []
         self.engage()
@@ -129,17 +132,25 @@ class Reference:
     def engage(self, alpha: Optional[float] = None) -> None:
         """Balancing (re)starts with the arm at `alpha`: reference time restarts at 0."""
         start_level = self.target if self._moved else 0.0
+        self._engagements += 1
+        self._numbered = 0
         segments: list[Segment] = []
         if self.shaped and alpha is not None and abs(alpha - start_level) > BRING_BACK_RAD:
             segments.append(self._segment(0.0, alpha, start_level))
         if self._moved:
-            self._set(segments or [Segment(0.0, start_level, None, start_level)])
+            self._set(segments or [Segment(0.0, start_level, None, start_level, number=self._numbered)])
             return
         level = 0.0
         for step in self.schedule.steps:
             segments.append(self._segment(max(step.at, self._end(segments)), level, level + step.amplitude))
             level += step.amplitude
         self._set(segments)
+
+    def queue_end(self, now: float) -> tuple[float, int]:
+        """(the level a move asked now would start from, how many run-time moves wait): no planning."""
+        kept = [s for s in self._segments if s.start <= now + 1e-9 or s.move]
+        waiting = sum(1 for s in kept if s.move and s.start > now + 1e-9)
+        return (kept[-1].to if kept else 0.0), waiting
 
     def preview(self, angle: float, now: float) -> tuple[Segment, int]:
         """The move to `angle` asked at reference time `now`, planned but not yet taken, and how
@@ -155,16 +166,17 @@ class Reference:
         i = bisect.bisect_right([s.start for s in kept], now + 1e-9) - 1
         self._set(kept[max(i, 0):] + [segment])  # what has run is dropped: the list stays short
 
-    def segment_at(self, t: float) -> Optional[tuple[int, float]]:
-        """(index, the level it goes to) of the change under way or last made at time t, if any."""
+    def segment_at(self, t: float) -> Optional[tuple[int, float, int]]:
+        """(number, the level it goes to, engagement) of the change under way or last made at
+        time t, if any: changes are numbered from 1 in each engagement, which are counted."""
         i = bisect.bisect_right(self._starts, t + 1e-9) - 1
-        return (i, self._segments[i].to) if i >= 0 else None
+        return (self._segments[i].number, self._segments[i].to, self._engagements) if i >= 0 else None
 
     def __call__(self, t: float) -> Setpoint:
         i = bisect.bisect_right(self._starts, t + 1e-9) - 1  # a tick on a start time sees it
         if i < 0:
             return Setpoint(0.0)
-        start, level, plan, to, _move = self._segments[i]
+        start, level, plan, to, _move, _number = self._segments[i]
         if plan is None:
             return Setpoint(to)
         k = int(round((t - start) / plan.period_s))
@@ -176,7 +188,8 @@ class Reference:
     def _segment(self, start: float, level: float, to: float, move: bool = False) -> Segment:
         distance = to - level
         plan = self._planner(distance) if self._planner is not None and distance != 0.0 else None
-        return Segment(start, level, plan, to, move)
+        self._numbered += 1
+        return Segment(start, level, plan, to, move, self._numbered)
 
     @staticmethod
     def _end(segments: list[Segment]) -> float:

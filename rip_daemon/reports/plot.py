@@ -126,14 +126,19 @@ def _shade_states(ax: Any, t: list, states: list) -> None:
 
 
 def _wrapped(values: list) -> list:
-    """Angles on [-pi, pi], with a gap (a NaN sample) where they wrap, so a fallen pendulum is not
-    drawn as a square wave between +pi and -pi."""
+    """The pendulum angle unwrapped (each jump of more than pi between readings taken the short
+    way round), so a hanging or fallen pendulum is one curve, not a square wave between +pi and
+    -pi; upright is then any multiple of 2 pi. Unknown readings stay gaps."""
     out: list = []
-    prev = math.nan
+    offset, prev = 0.0, math.nan
     for v in values:
-        w = math.remainder(v, 2.0 * math.pi) if math.isfinite(v) else v
-        out.append(math.nan if abs(w - prev) > math.pi else w)
-        prev = w
+        if not math.isfinite(v):
+            out.append(v)
+            continue
+        if math.isfinite(prev):
+            offset -= 2.0 * math.pi * round((v - prev) / (2.0 * math.pi))
+        out.append(v + offset)
+        prev = v
     return out
 
 
@@ -173,7 +178,8 @@ def plot_run(csv_path: str, output: Optional[str] = None, config: Any = None) ->
     ax.plot(t, data["alpha"], lw=1.2, label="alpha (arm, measured)")
     ax.set_ylabel("arm angle (rad)")
     ax = axes[1]
-    ax.plot(t, _wrapped(data["beta"]), lw=1.2, color="tab:red", label="beta (pendulum, measured; 0 upright)")
+    ax.plot(t, _wrapped(data["beta"]), lw=1.2, color="tab:red",
+            label="beta (pendulum, measured, unwrapped: upright at multiples of 2 pi)")
     ax.set_ylabel("pendulum angle (rad)")
     ax = axes[2]
     if truth:

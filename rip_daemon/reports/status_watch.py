@@ -78,14 +78,22 @@ def rich_view(status: dict[str, Any]) -> Any:
     return table
 
 
-def watch(fetch: Fetch, gone: type[BaseException], out: TextIO = sys.stdout, terminal: Optional[bool] = None,
-          sleep: Callable[[float], None] = time.sleep) -> int:
-    """Show the status until Ctrl-C (0) or until the daemon stops answering (0, said so)."""
+def watch(fetch: Fetch, gone: type[BaseException], failed: type[BaseException] = Exception,
+          out: TextIO = sys.stdout, terminal: Optional[bool] = None, sleep: Callable[[float], None] = time.sleep) -> int:
+    """Show the status until Ctrl-C (0), until the daemon has gone (0, said so), or until it
+    fails to answer (1, said on stderr)."""
     terminal = out.isatty() if terminal is None else terminal
+    if terminal:
+        try:
+            import rich  # noqa: F401 - the terminal view is rich's
+        except ImportError:
+            print("rip-daemon: status --watch on a terminal needs rich: pip install 'rip-daemon[watch]' "
+                  "(or pipe it, e.g. | cat, for one line a second)", file=sys.stderr)
+            return 2
     try:
         if terminal:
             return _watch_terminal(fetch, gone, out, sleep)
-        while True:
+        while True:  # the one-line-a-second form, for pipes and logs
             try:
                 status = fetch()
             except gone as exc:
@@ -95,6 +103,9 @@ def watch(fetch: Fetch, gone: type[BaseException], out: TextIO = sys.stdout, ter
             sleep(LINE_PERIOD_S)
     except KeyboardInterrupt:
         return 0
+    except failed as exc:  # not gone but not answering (hung, refusing): that is a failure
+        print(f"rip-daemon: {exc}", file=sys.stderr)
+        return 1
 
 
 def _watch_terminal(fetch: Fetch, gone: type[BaseException], out: TextIO, sleep: Callable[[float], None]) -> int:

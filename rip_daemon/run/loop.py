@@ -81,21 +81,24 @@ class ControlLoop:
         (the socket's poll); the supervisor says whether it may run."""
         sup, reference = self.supervisor, self.reference
         now = self.t - sup.engaged_at if sup.engaged_at is not None else 0.0
-        segment, waiting = reference.preview(angle, now) if math.isfinite(angle) else (None, 0)
-        refusal = sup.move_refusal(angle, segment.level if segment is not None else 0.0, reference.shaped)
+        start, waiting = reference.queue_end(now)  # every rule that needs no plan comes first: planning costs
+        refusal = sup.move_refusal(angle, start, reference.shaped, self.alpha, self.r)
         if refusal is None and waiting >= MAX_PENDING_MOVES:
             refusal = f"{waiting} moves are already waiting to run (at most {MAX_PENDING_MOVES})"
-        if refusal is None and segment is not None and segment.plan is not None:
+        if refusal is not None:
+            return refusal, 0.0, 0.0
+        segment, _waiting = reference.preview(angle, now)
+        if segment.plan is not None:
             table = segment.plan.table
             refusal = sup.plan_refusal(float(abs(table[:, 1]).max()), float(abs(table[:, 4]).max()))
-        if refusal is not None or segment is None:
-            return refusal, 0.0, 0.0
+            if refusal is not None:
+                return refusal, 0.0, 0.0
         reference.take(segment, now)
         return None, segment.start - now, segment.plan.duration_s if segment.plan is not None else 0.0
 
     @property
-    def reference_segment(self) -> Optional[tuple[int, float]]:
-        """The reference change under way (index, level), while balancing."""
+    def reference_segment(self) -> Optional[tuple[int, float, int]]:
+        """The reference change under way (number, level, engagement), while balancing."""
         return self.reference.segment_at(self._t_ref) if self._t_ref is not None else None
 
     @property
@@ -234,9 +237,9 @@ class ControlLoop:
         """Stop: 0 V on the motor, then one last row, state `stopped`, with u = 0 when the device
         confirmed it (NaN and a latched output_unconfirmed fault when it did not)."""
         wall_started = time.perf_counter()
+        self.state_before_stop = self.supervisor.state  # (an attribute read: nothing to wait for)
         u = self._cut(t)  # first: nothing below may stand between the stop and 0 V
         self.final_u_confirmed = u == 0.0
-        self.state_before_stop = self.supervisor.state
         self.supervisor.stop(self.stop_reason or "stopped")
         try:
             alpha, beta = self.driver.read()

@@ -58,6 +58,7 @@ def run_simulation(config: Config, *, duration: Optional[float] = None, plant: O
         "final_u_confirmed": loop.final_u_confirmed,
         "state_before_stop": loop.state_before_stop,
         "fault_latched": sup.latched,
+        "latched_fault": sup.fault_reason if sup.latched else None,
         "swing_up": config.controller.swing_up is not None,
         "swing_up_s": sup.first_catch_t,
         "catches": sup.catches,
@@ -82,7 +83,7 @@ def simulation_text(result: dict[str, Any]) -> str:
         f"simulated {result['duration_s']:g} s ({result['ticks']} ticks, {result['plant']} plant) "
         f"in {result['wall_s']:.2f} s: {result['realtime_factor']:.0f}x real time",
         f"ended {result['state_before_stop']}; fell: {_fell_text(result)}; latched fault: "
-        f"{result['fault'] if result['fault_latched'] else 'none'}",
+        f"{result['latched_fault'] or 'none'}",
         f"max |beta| while balancing {result['max_abs_beta']:.3f} rad; max |u| {result['max_abs_u']:.2f} V; "
         f"saturated {100 * result['saturated_fraction']:.2f} % of the balancing ticks",
     ]

@@ -39,6 +39,7 @@ CATCH_ENERGY_MAX = 0.5
 # starts braking, so a fall after a move leaves the pump room to stop the arm.
 MOVE_ARM_FRACTION = 0.85
 MAX_RAW_MOVE_RAD = 1.0    # without shaping a move is a raw step; the paper's LQR follows about 1.4 rad
+RAW_SETTLED_RAD = 0.1     # ... and the next raw step waits until the arm is this close to its reference
 
 class _Hold:
     """How long a condition has held without a break, tick by tick."""
@@ -179,21 +180,21 @@ class Supervisor:
         if self.state is State.SWINGING_UP:
             swing = self._swing
             if abs(alpha) > self.limits.arm_angle:
-                return self.fault(t, FaultKind.ARM_LIMIT, f"|alpha| = {abs(alpha):.3f} rad > limits.arm_angle "
-                                                          f"{self.limits.arm_angle:g}")
+                return self._arm_limit(t, alpha)
             if t - self._swing_started >= swing.max_swing_time - 1e-9:  # type: ignore[union-attr]
                 return self.fault(t, FaultKind.SWING_UP_ATTEMPTS,
                                   f"pumping for {swing.max_swing_time:g} s without a catch "  # type: ignore[union-attr]
                                   "(controller.swing_up.max_swing_time)")
-            if abs(beta) < swing.catch_angle and self._catchable(beta, db_rate):  # type: ignore[union-attr]
+            # a held or late reading says nothing about the rate: no catch on it
+            if (abs(beta) < swing.catch_angle and not self._irregular_sample  # type: ignore[union-attr]
+                    and self._catchable(beta, db_rate)):
                 self.catches += 1
                 if self.first_catch_t is None:
                     self.first_catch_t = t
                 self._engage(t, f"caught (beta={beta:.3f} rad)")
             return self.state
         if abs(alpha) > self.limits.arm_angle:  # first: a fall past the arm limit must not start a swing-up
-            return self.fault(t, FaultKind.ARM_LIMIT, f"|alpha| = {abs(alpha):.3f} rad > limits.arm_angle "
-                                                      f"{self.limits.arm_angle:g}")
+            return self._arm_limit(t, alpha)
         if abs(beta) > self.limits.pendulum_angle:
             self.falls += 1
             return self.fault(t, FaultKind.FALL, f"|beta| = {abs(beta):.3f} rad > limits.pendulum_angle "
@@ -247,8 +248,10 @@ class Supervisor:
             return 0.0
         return u
 
-    def move_refusal(self, angle: float, start: float, shaped: bool) -> Optional[str]:
-        """Why a run-time move from `start` to `angle` (rad) may not be planned now, or None."""
+    def move_refusal(self, angle: float, start: float, shaped: bool, alpha: float = math.nan,
+                     r: float = math.nan) -> Optional[str]:
+        """Why a run-time move from `start` to `angle` (rad) may not be planned now, or None;
+        `alpha` the measured arm and `r` the reference now (for raw steps)."""
         if not math.isfinite(angle):
             return f"the angle must be a finite number of radians, got {angle!r}"
         if self.state is not State.BALANCING:
@@ -258,9 +261,15 @@ class Supervisor:
         if abs(angle) > bound:
             return (f"|{angle:g}| rad is beyond {MOVE_ARM_FRACTION:g} of limits.arm_angle {self.limits.arm_angle:g} "
                     f"({bound:.4g} rad; the rest is the swing-up pump's braking room)")
-        if not shaped and abs(angle - start) > MAX_RAW_MOVE_RAD:
-            return (f"a move of {abs(angle - start):.3f} rad without reference.shaping is a raw step, and raw steps "
-                    f"over {MAX_RAW_MOVE_RAD:g} rad are refused (the LQR alone topples on about 1.4 rad)")
+        if not shaped:
+            step = max(abs(angle - start), abs(angle - alpha) if math.isfinite(alpha) else 0.0)
+            if step > MAX_RAW_MOVE_RAD:
+                return (f"a move of {step:.3f} rad without reference.shaping is a raw step, and raw steps over "
+                        f"{MAX_RAW_MOVE_RAD:g} rad from where the arm is are refused (the LQR alone topples on "
+                        "about 1.4 rad)")
+            if math.isfinite(alpha) and math.isfinite(r) and abs(alpha - r) > RAW_SETTLED_RAD:
+                return (f"the arm is {abs(alpha - r):.3f} rad from its reference: without reference.shaping a "
+                        "move waits until the last one has settled")
         return None
 
     def plan_refusal(self, max_abs_beta: float, max_abs_u: float) -> Optional[str]:
@@ -288,10 +297,14 @@ class Supervisor:
         self.engaged_at = None
         if self._on_fault is not None:
             self._on_fault(fault)
+        arm_room = self._prev is not None and abs(self._prev[0]) < SWING_START_ARM_FRACTION * self.limits.arm_angle
         if kind is FaultKind.FALL and self._swing is not None:
-            if self._swing.on_fall == "swing_up":  # no hold-off, no stillness: catch it on its way
+            # no hold-off, no stillness: catch it on its way; but only with the arm's room to pump
+            # (otherwise the hold-off and a still hanging pendulum, as after any fall)
+            if self._swing.on_fall == "swing_up" and arm_room:
                 return self._start_swing(t, f"{fault.reason}; swinging up again")
-            self._swing_allowed = False  # on_fall: wait: a hand raises it from now on
+            if self._swing.on_fall == "wait":
+                self._swing_allowed = False  # a hand raises it from now on
         self._change(State.FAULT, fault.reason)
         return self.state
 
@@ -323,6 +336,10 @@ class Supervisor:
         self._upright.since = None
         self._change(State.SWINGING_UP, why)
         return self.state
+
+    def _arm_limit(self, t: float, alpha: float) -> State:
+        return self.fault(t, FaultKind.ARM_LIMIT, f"|alpha| = {abs(alpha):.3f} rad > limits.arm_angle "
+                                                  f"{self.limits.arm_angle:g}")
 
     def _catchable(self, beta: float, beta_rate: float) -> bool:
         """Slow enough to catch: the pendulum's energy (from the last two readings) at most

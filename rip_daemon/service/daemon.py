@@ -19,7 +19,7 @@ from rip_daemon.jsonable import plain
 from rip_daemon.run.clock import MonotonicClock, VirtualClock
 from rip_daemon.run.loop import ControlLoop
 from rip_daemon.run.session import Session, build_session, design_from_config
-from rip_daemon.safety.faults import Fault, FaultKind, State
+
 from rip_daemon.service.control_socket import ControlServer, ControlSocketError
 from rip_daemon.service.console import ConsoleEvents
 from rip_daemon.service.live import LiveTelemetry
@@ -53,7 +53,8 @@ def status_of(loop: ControlLoop, live: Optional[LiveTelemetry] = None) -> dict[s
                    "arm_angle": sup.limits.arm_angle},
         "telemetry": {"path": str(loop.telemetry.path) if loop.telemetry is not None else None,
                       "dropped": live.dropped if live is not None else 0,
-                      "live": live.endpoints if live is not None else []},
+                      "live": live.endpoints if live is not None else [],
+                      "live_failed": live.failed if live is not None else None},
         "timing": {
             "rate_hz": 1.0 / loop.period_s,
             "ticks": loop.ticks,
@@ -103,19 +104,9 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
     overrun_log = Throttle(1.0)
 
     live = LiveTelemetry(config.telemetry.live) if config.telemetry.live is not None else None
-
-    def on_state_change(old: State, new: State, why: str) -> None:
-        event = log.warning if new is State.FAULT else log.info
-        event("state", old=old, new=new, reason=why)
-        if live is not None:
-            live.event(session.loop.t, "state", f"{old} -> {new}: {why}")
-
-    def on_fault(fault: Fault) -> None:
-        if live is not None:
-            live.event(fault.t, "fault", fault.reason)
-        if fault.kind is FaultKind.OUTPUT_UNCONFIRMED:
-            log.critical("output unconfirmed", t=round(fault.t, 3), reason=fault.reason,
-                         driver=config.driver.kind)
+    # state changes and faults happen inside the supervisor's checks, before the tick's write:
+    # they are said by this service after it, so no log line stands between a fault and 0 V
+    console = ConsoleEvents(log, hints=sys.stderr.isatty(), live=live, driver_kind=config.driver.kind)
 
     def on_overrun(t: float, missed: int) -> None:
         if overrun_log.ready(t):
@@ -133,10 +124,10 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
     try:
         if live is not None:
             live.start()  # likewise: a port that is taken ends the start before the device opens
-        services = [server, notifier, ConsoleEvents(log, hints=sys.stderr.isatty())]
-        services += [live] if live is not None else []
+        services = [console, server, notifier] + ([live] if live is not None else [])
         session = build_session(config, clock, telemetry_path=config.telemetry.path,
-                                services=services, on_state_change=on_state_change, on_fault=on_fault,
+                                services=services, on_state_change=console.on_state_change,
+                                on_fault=console.on_fault,
                                 on_overrun=on_overrun, design=design)
     except BaseException:
         server.close()  # nothing ran: leave no socket behind
@@ -192,9 +183,10 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
         if rt is not None:
             rt.release()
         server.close()
+        console.flush(loop)  # the final tick's state change (and an unconfirmed 0 V) are said now
         if live is not None:
             live.close()
-    status = status_of(loop)
+    status = status_of(loop, live)
     code = loop.supervisor.exit_code or (EXIT_FAILURE if telemetry_error else EXIT_OK)
     log.info("stopped", reason=reason, exit_code=code, fault=loop.supervisor.fault_reason,
              ticks=loop.ticks, overruns=loop.overruns, falls=loop.supervisor.falls,

@@ -36,6 +36,7 @@ EVENT_SCHEMA = {
                    "timestamp": {"type": "number"}},
 }
 _IDLE_S = 0.01  # how long the publisher sleeps when there is nothing to send
+EVENT_QUEUE = 1000
 
 
 @dataclass(frozen=True)
@@ -69,10 +70,13 @@ class LiveTelemetry:
 
     def __init__(self, config: LiveConfig) -> None:
         self.config = config
-        self.dropped = 0
+        self.queue_dropped = 0   # ticks the loop found no room for (the loop thread counts these)
+        self.events_dropped = 0  # events likewise
+        self.send_dropped = 0    # samples in datagrams the kernel would not take (the publisher counts these)
+        self.failed: Optional[str] = None  # the publisher's end, if it died
         self.sent = 0
-        self._samples: deque[tuple] = deque()
-        self._events: deque[dict[str, Any]] = deque(maxlen=1000)
+        self._samples: deque[tuple] = deque(maxlen=config.queue)  # appending to a full one drops the oldest
+        self._events: deque[dict[str, Any]] = deque(maxlen=EVENT_QUEUE)
         self._udp_target = parse_host_port(config.udp) if config.udp else None
         self._udp: Optional[socket.socket] = None
         self._server: Any = None
@@ -83,7 +87,11 @@ class LiveTelemetry:
         self._wake = threading.Event()
         self._epoch = time.time() - time.monotonic()  # wall clock = monotonic + this
         self._t0_mono: Optional[float] = None
-        self._last_segment: Any = None
+
+    @property
+    def dropped(self) -> int:
+        """Everything a viewer path dropped: no room in the queues, datagrams not taken."""
+        return self.queue_dropped + self.events_dropped + self.send_dropped
 
     @property
     def endpoints(self) -> list[str]:
@@ -116,9 +124,13 @@ class LiveTelemetry:
             self._state_channel = foxglove.Channel("/rip/state", schema=STATE_SCHEMA, message_encoding="json")
             self._event_channel = foxglove.Channel("/rip/events", schema=EVENT_SCHEMA, message_encoding="json")
         if self._udp_target is not None:
-            self._udp = socket.socket(socket.AF_INET6 if ":" in self._udp_target[0] else socket.AF_INET,
-                                      socket.SOCK_DGRAM)
+            try:  # resolved once: no name lookup in the publisher's way
+                family, _, _, _, address = socket.getaddrinfo(*self._udp_target, type=socket.SOCK_DGRAM)[0]
+            except OSError as exc:
+                raise UsageError(f"telemetry.live.udp: cannot resolve {self.config.udp} ({exc})") from None
+            self._udp = socket.socket(family, socket.SOCK_DGRAM)
             self._udp.setblocking(False)
+            self._udp_address = address
         self._thread = threading.Thread(target=self._run, name="rip-live", daemon=True)
         self._thread.start()
 
@@ -131,22 +143,17 @@ class LiveTelemetry:
             self._t0_mono = time.monotonic() - loop.t
         ctrl = loop.controller
         truth = loop.driver.ground_truth() if hasattr(loop.driver, "ground_truth") else (None, None, None, None)
-        if len(self._samples) >= self.config.queue:
-            self._samples.popleft()
-            self.dropped += 1
+        if len(self._samples) == self.config.queue:
+            self.queue_dropped += 1  # the append below pushes the oldest out (deque maxlen: no race)
         self._samples.append((loop.t, loop.r, loop.alpha, loop.beta, ctrl.alpha_dot_hat, ctrl.beta_dot_hat,
                               loop.u, str(loop.supervisor.state), loop.last_latency_us, loop.last_compute_us,
                               *truth))
-        segment = loop.reference_segment
-        if segment != self._last_segment:
-            if segment is not None:
-                self.event(loop.t, "reference", f"reference step {segment[0] + 1}: to {segment[1]:+.4f} rad")
-            self._last_segment = segment
 
     def event(self, t: float, kind: str, text: str) -> None:
-        """Queue an event for `/rip/events` (state change, fault, reference step, move)."""
+        """Queue an event for `/rip/events` (state change, fault, reference change, move)."""
+        if len(self._events) == EVENT_QUEUE:
+            self.events_dropped += 1
         self._events.append({"t": t, "kind": kind, "text": text})
-        self._wake.set()
 
     def close(self) -> None:
         """Publish what is queued, stop the thread and the server."""
@@ -155,6 +162,10 @@ class LiveTelemetry:
             self._wake.set()
             self._thread.join(timeout=5.0)
             self._thread = None
+        for channel in (self._state_channel, self._event_channel):
+            if channel is not None:
+                channel.close()
+        self._state_channel = self._event_channel = None
         if self._server is not None:
             self._server.stop()
             self._server = None
@@ -164,6 +175,12 @@ class LiveTelemetry:
 
     # ----- the publisher thread ---------------------------------------------------------------
     def _run(self) -> None:
+        try:
+            self._publish()
+        except Exception as exc:  # noqa: BLE001 - said in status (telemetry.live_failed), never silent
+            self.failed = f"{type(exc).__name__}: {exc}"
+
+    def _publish(self) -> None:
         batch: list[dict[str, Any]] = []
         while True:
             stopping = self._stop.is_set()
@@ -199,11 +216,11 @@ class LiveTelemetry:
             self._event_channel.log(event, log_time=int(event["timestamp"] * 1e9))
 
     def _send_udp(self, batch: list[dict[str, Any]]) -> None:
-        if self._udp is None or self._udp_target is None:
+        if self._udp is None:
             return
         data = json.dumps(batch if len(batch) > 1 else batch[0], separators=(",", ":")).encode()
         try:
-            self._udp.sendto(data, self._udp_target)
+            self._udp.sendto(data, self._udp_address)
             self.sent += 1
-        except (BlockingIOError, OSError):  # a full buffer or nobody there: drop it, count it
-            self.dropped += len(batch)
+        except OSError:  # a full buffer (or, on loopback, nobody listening): drop it, count it
+            self.send_dropped += len(batch)
