@@ -407,7 +407,7 @@ def test_a_fall_with_the_arm_far_out_waits_instead_of_pumping(swing_config):
     t = _feed(sup, 0.0, 0.6, lambda _t: (0.0, math.pi))
     t = _ramp(sup, t, (0.0, math.pi), (0.0, 0.1), 20)
     assert sup.state is State.BALANCING
-    far = 0.6 * swing_config.limits.arm_angle  # beyond half the arm limit: no room to pump
+    far = 0.9 * swing_config.limits.arm_angle  # beyond the pump's braking zone: no room to pump
     t = _ramp(sup, t, (0.0, 0.1), (far, 0.5), 40)
     t = _ramp(sup, t, (far, 0.5), (far, 0.7), 4)
     assert sup.state is State.FAULT and not sup.latched and sup.output(t, 3.0) == 0.0  # a fall, then the hold-off

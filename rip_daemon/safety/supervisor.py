@@ -32,6 +32,9 @@ _ATTEMPT_WINDOW_S = 60.0  # swing_up.max_attempts_per_minute counts the starts i
 # A swing-up starts only with the arm within this fraction of limits.arm_angle: pumping swings it
 # about 1-2 rad either way, and the pump brakes from 0.85 of the limit.
 SWING_START_ARM_FRACTION = 0.5
+# After a fall the swing-up resumes at once only with the arm inside the zone the pump brakes
+# from (0.85 of the limit, control/swing_up.py BRAKE_FRACTION); further out, the hold-off.
+FALL_SWING_ARM_FRACTION = 0.85
 # Normalised pendulum energy (0 upright at rest) above which a pass through the catch angle is too
 # fast to catch: the pump aims at most 0.4 above (energy_margin plus its largest boost).
 CATCH_ENERGY_MAX = 0.5
@@ -297,7 +300,7 @@ class Supervisor:
         self.engaged_at = None
         if self._on_fault is not None:
             self._on_fault(fault)
-        arm_room = self._prev is not None and abs(self._prev[0]) < SWING_START_ARM_FRACTION * self.limits.arm_angle
+        arm_room = self._prev is not None and abs(self._prev[0]) < FALL_SWING_ARM_FRACTION * self.limits.arm_angle
         if kind is FaultKind.FALL and self._swing is not None:
             # no hold-off, no stillness: catch it on its way; but only with the arm's room to pump
             # (otherwise the hold-off and a still hanging pendulum, as after any fall)
