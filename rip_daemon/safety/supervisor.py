@@ -24,7 +24,10 @@ from typing import Callable, Optional
 from hal.errors import HalError
 from rip_daemon.config import LimitsConfig, SwingUpConfig
 from rip_daemon.errors import EXIT_OK
+from rip_daemon.safety import moves
 from rip_daemon.safety.faults import Fault, FaultKind, State
+from rip_daemon.safety.hold import HoldTimer
+from rip_daemon.safety.moves import MAX_RAW_MOVE_RAD, MOVE_ARM_FRACTION  # noqa: F401 - re-exported
 from rip_daemon.safety.pendulum_check import FrozenPendulumCheck
 
 _RATE_FILTER_S = 0.05  # time constant of the "held still" rate estimate
@@ -38,27 +41,6 @@ FALL_SWING_ARM_FRACTION = 0.85
 # Normalised pendulum energy (0 upright at rest) above which a pass through the catch angle is too
 # fast to catch: the pump aims at most 0.4 above (energy_margin plus its largest boost).
 CATCH_ENERGY_MAX = 0.5
-# A run-time move must end within this fraction of limits.arm_angle: where the swing-up pump
-# starts braking, so a fall after a move leaves the pump room to stop the arm.
-MOVE_ARM_FRACTION = 0.85
-MAX_RAW_MOVE_RAD = 1.0    # without shaping a move is a raw step; the paper's LQR follows about 1.4 rad
-RAW_SETTLED_RAD = 0.1     # ... and the next raw step waits until the arm is this close to its reference
-
-class _Hold:
-    """How long a condition has held without a break, tick by tick."""
-
-    def __init__(self) -> None:
-        self.since: Optional[float] = None
-
-    def held(self, t: float, ok: bool, needed: float) -> bool:
-        """Report this tick's condition; True once it has held for `needed` seconds."""
-        if not ok:
-            self.since = None
-            return False
-        if self.since is None:
-            self.since = t
-        return t - self.since >= needed - 1e-9
-
 
 StateChange = Callable[[State, State, str], None]
 FaultSeen = Callable[[Fault], None]
@@ -93,8 +75,8 @@ class Supervisor:
         self._prev: tuple[float, float] | None = None
         self._rate_a = 0.0
         self._rate_b = 0.0
-        self._upright = _Hold()   # upright and still, for engaging by hand
-        self._hanging = _Hold()   # hanging and still, for starting a swing-up
+        self._upright = HoldTimer()   # upright and still, for engaging by hand
+        self._hanging = HoldTimer()   # hanging and still, for starting a swing-up
         self._fault_until = 0.0
         self._beta_still_since = 0.0
         self._alpha_still_since = 0.0
@@ -253,42 +235,21 @@ class Supervisor:
 
     def move_refusal(self, angle: float, start: float, shaped: bool, alpha: float = math.nan,
                      r: float = math.nan) -> Optional[str]:
-        """Why a run-time move from `start` to `angle` (rad) may not be planned now, or None;
-        `alpha` the measured arm and `r` the reference now (for raw steps)."""
-        if not math.isfinite(angle):
-            return f"the angle must be a finite number of radians, got {angle!r}"
+        """Why a run-time move from `start` to `angle` may not be planned now, or None (the
+        rules: safety/moves.py)."""
         if self.state is not State.BALANCING:
             why = f" ({self.fault_reason})" if self.state is State.FAULT and self.fault_reason else ""
             return f"moves are taken only while balancing; the daemon is {self.state}{why}"
-        bound = MOVE_ARM_FRACTION * self.limits.arm_angle
-        if abs(angle) > bound:
-            return (f"|{angle:g}| rad is beyond {MOVE_ARM_FRACTION:g} of limits.arm_angle {self.limits.arm_angle:g} "
-                    f"({bound:.4g} rad; the rest is the swing-up pump's braking room)")
-        if not shaped:
-            step = max(abs(angle - start), abs(angle - alpha) if math.isfinite(alpha) else 0.0)
-            if step > MAX_RAW_MOVE_RAD:
-                return (f"a move of {step:.3f} rad without reference.shaping is a raw step, and raw steps over "
-                        f"{MAX_RAW_MOVE_RAD:g} rad from where the arm is are refused (the LQR alone topples on "
-                        "about 1.4 rad)")
-            if math.isfinite(alpha) and math.isfinite(r) and abs(alpha - r) > RAW_SETTLED_RAD:
-                return (f"the arm is {abs(alpha - r):.3f} rad from its reference: without reference.shaping a "
-                        "move waits until the last one has settled")
-        return None
+        return moves.move_refusal(self.limits, angle, start, shaped, alpha, r)
 
     def plan_refusal(self, max_abs_beta: float, max_abs_u: float) -> Optional[str]:
-        """Why a planned move may not run: its nominal lean or voltage leaves too little margin."""
-        lim = self.limits
-        if max_abs_beta > 0.5 * lim.pendulum_angle:
-            return (f"the move needs a lean of {max_abs_beta:.3f} rad, over half of limits.pendulum_angle "
-                    f"{lim.pendulum_angle:g}: lower reference.shaping.max_acceleration")
-        if max_abs_u > 0.8 * lim.voltage:
-            return (f"the move needs {max_abs_u:.2f} V fed forward, over 0.8 of limits.voltage {lim.voltage:g}: "
-                    "lower reference.shaping.max_acceleration or max_velocity")
-        return None
+        """Why a planned move may not run (safety/moves.py)."""
+        return moves.plan_refusal(self.limits, max_abs_beta, max_abs_u)
 
     def fault(self, t: float, kind: FaultKind, detail: str) -> State:
-        """Enter `fault` (0 V from this tick on, or `swinging_up` after a fall with on_fall: swing_up); a latched fault lasts until stop and keeps its
-        reason, unless the output itself is unconfirmed: that one supersedes it."""
+        """Enter `fault` (0 V from this tick on; `swinging_up` after a fall with on_fall: swing_up);
+        a latched fault lasts until stop and keeps its reason, unless the output itself is
+        unconfirmed: that one supersedes it."""
         if self.state is State.STOPPED or (self.latched and kind is not FaultKind.OUTPUT_UNCONFIRMED):
             return self.state
         fault = Fault(kind, t, detail)
