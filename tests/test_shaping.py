@@ -21,7 +21,8 @@ from rip_daemon.control.profiles import min_jerk, s_curve
 from rip_daemon.control.reference import MovePlanner, Reference, Step, StepSchedule
 from rip_daemon.run.simulate import run_simulation
 from rip_daemon.safety.faults import State
-from rip_daemon.safety.supervisor import MAX_RAW_MOVE_RAD, MOVE_ARM_FRACTION, Supervisor
+from rip_daemon.safety.moves import MAX_RAW_MOVE_RAD, MOVE_ARM_FRACTION
+from rip_daemon.safety.supervisor import Supervisor
 from rip_daemon.schema import ConfigError
 from tests.conftest import REPO
 from tests.daemon_helpers import cli, spawn, stopped_event, telemetry, wait_for_state, write_config

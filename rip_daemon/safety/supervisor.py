@@ -27,7 +27,7 @@ from rip_daemon.errors import EXIT_OK
 from rip_daemon.safety import moves
 from rip_daemon.safety.faults import Fault, FaultKind, State
 from rip_daemon.safety.hold import HoldTimer
-from rip_daemon.safety.moves import MAX_RAW_MOVE_RAD, MOVE_ARM_FRACTION  # noqa: F401 - re-exported
+
 from rip_daemon.safety.pendulum_check import FrozenPendulumCheck
 
 _RATE_FILTER_S = 0.05  # time constant of the "held still" rate estimate

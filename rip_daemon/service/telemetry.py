@@ -33,7 +33,7 @@ import queue
 import threading
 import time
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Any, Callable, Optional
 
 from rip_daemon.service.telemetry_files import PathLock, TelemetryInUse, rotate
 
@@ -46,11 +46,16 @@ _WRITER_STACK_BYTES = 512 * 1024
 PAGE = 4096     # the file offsets a fatal signal may cut a write at are multiples of this
 SLACK = 512     # a chunk ending closer than this to a page boundary is padded up to it
 
-__all__ = ["COLUMNS", "TelemetryInUse", "TelemetryWriter", "layout"]
+__all__ = ["COLUMNS", "TelemetryInUse", "TelemetryWriter", "ThreadedWriter", "layout"]
 
 
-class TelemetryWriter:
-    """Appends rows to a CSV file without blocking the control loop on the disk."""
+class ThreadedWriter:
+    """What every telemetry format shares: the path's lock, rows gathered by the loop into
+    chunks, a writer thread, and a `close()` that writes every row and finishes the file.
+
+    A format provides `_open()` (rotate and start the file), `_encode(row arguments)` (what the
+    loop appends: cheap), `_write(chunk)` (in the thread) and `_finish()` (after the last chunk).
+    """
 
     def __init__(self, path: str | Path, chunk_rows: int = 100, *, keep: Optional[int] = None,
                  flush_s: float = 1.0, clock: Callable[[], float] = time.monotonic) -> None:
@@ -60,16 +65,13 @@ class TelemetryWriter:
         self.deleted: list[Path] = []              # rotated files start() pruned (keep)
         self.rows = 0
         self._lock = PathLock.acquire(self.path)   # raises TelemetryInUse / OSError; touches nothing else
-        self._chunk: list[str] = []
+        self._chunk: list = []
         self._chunk_rows = chunk_rows
         self._flush_s = flush_s
         self._now = clock
         self._due = clock() + flush_s
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._error: Optional[BaseException] = None
-        self._fd: Optional[int] = None
-        self._end = 0                                  # bytes in the file
-        self._last: Optional[tuple[int, str]] = None   # (offset, text) of the last row written
         self._thread: Optional[threading.Thread] = None
         self._closed = False
 
@@ -82,13 +84,7 @@ class TelemetryWriter:
 
     def _begin(self) -> None:
         self.rotated_to, self.deleted = rotate(self.path, self.keep)
-        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o666)
-        try:
-            _write_all(fd, HEADER.encode("ascii"), 0)
-        except BaseException:
-            os.close(fd)
-            raise
-        self._fd, self._end = fd, len(HEADER)
+        self._open()
         previous = threading.stack_size(_WRITER_STACK_BYTES)  # under mlockall every stack byte is resident
         try:
             thread = threading.Thread(target=self._drain, name="telemetry-writer", daemon=True)
@@ -101,24 +97,17 @@ class TelemetryWriter:
     def record(self, t: float, r: float, alpha: float, beta: float, ad_hat: float, bd_hat: float,
                u: float, state: str, latency_us: float, compute_us: float,
                truth: tuple[float, float, float, float] | None, fault: str | None = None) -> None:
-        """One tick; `fault` is the reason while in the fault state (quoted: it may hold commas;
-        line breaks, e.g. of a DAQmx error, become spaces so that a row is one line)."""
-        line = _ROW % (t, r, alpha, beta, ad_hat, bd_hat, u, state, latency_us, compute_us)
-        line += (_TRUTH % truth) if truth is not None else ",,,,"
-        if fault:
-            line += ',"' + fault.replace('"', '""').replace("\r", " ").replace("\n", " ") + '"\n'
-        else:
-            line += ",\n"
+        """One tick; `fault` is the reason while in the fault state."""
         chunk = self._chunk
-        chunk.append(line)
+        chunk.append(self._encode(t, r, alpha, beta, ad_hat, bd_hat, u, state, latency_us, compute_us, truth, fault))
         self.rows += 1
         if len(chunk) >= self._chunk_rows or self._now() >= self._due:
-            self._queue.put(chunk)  # the list itself: joining it is the thread's work
+            self._queue.put(chunk)  # the list itself: turning it into bytes is the thread's work
             self._chunk = []
             self._due = self._now() + self._flush_s
 
     def close(self) -> None:
-        """Write every row recorded so far, close the file and release the lock; idempotent."""
+        """Write every row recorded so far, finish and close the file, release the lock; idempotent."""
         if self._closed:
             return
         self._closed = True
@@ -131,8 +120,10 @@ class TelemetryWriter:
             if self._thread is not None:
                 self._queue.put(None)
                 self._thread.join()
-                os.close(self._fd)
-                self._fd = None
+                try:
+                    self._finish()
+                except Exception as exc:  # noqa: BLE001 - reported below like a write error
+                    self._error = self._error or exc
         finally:
             self._lock.release()
         if self._error is not None:
@@ -150,12 +141,60 @@ class TelemetryWriter:
             except Exception as exc:  # noqa: BLE001 - reported by close(), never a dead thread
                 self._error = exc
 
+    # ----- what a format provides ------------------------------------------------------------
+    def _open(self) -> None:
+        raise NotImplementedError
+
+    def _encode(self, *row: Any) -> Any:
+        raise NotImplementedError
+
+    def _write(self, rows: list) -> None:
+        raise NotImplementedError
+
+    def _finish(self) -> None:
+        raise NotImplementedError
+
+
+class TelemetryWriter(ThreadedWriter):
+    """Appends rows to a CSV file without blocking the control loop on the disk."""
+
+    def __init__(self, path: str | Path, chunk_rows: int = 100, *, keep: Optional[int] = None,
+                 flush_s: float = 1.0, clock: Callable[[], float] = time.monotonic) -> None:
+        super().__init__(path, chunk_rows, keep=keep, flush_s=flush_s, clock=clock)
+        self._fd: Optional[int] = None
+        self._end = 0                                  # bytes in the file
+        self._last: Optional[tuple[int, str]] = None   # (offset, text) of the last row written
+
+    def _open(self) -> None:
+        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o666)
+        try:
+            _write_all(fd, HEADER.encode("ascii"), 0)
+        except BaseException:
+            os.close(fd)
+            raise
+        self._fd, self._end = fd, len(HEADER)
+
+    def _encode(self, t: float, r: float, alpha: float, beta: float, ad_hat: float, bd_hat: float,
+                u: float, state: str, latency_us: float, compute_us: float,
+                truth: tuple[float, float, float, float] | None, fault: str | None) -> str:
+        """The row's line; a fault reason is quoted (it may hold commas), line breaks (e.g. of a
+        DAQmx error) become spaces so that a row is one line."""
+        line = _ROW % (t, r, alpha, beta, ad_hat, bd_hat, u, state, latency_us, compute_us)
+        line += (_TRUTH % truth) if truth is not None else ",,,,"
+        if fault:
+            return line + ',"' + fault.replace('"', '""').replace("\r", " ").replace("\n", " ") + '"\n'
+        return line + ",\n"
+
     def _write(self, rows: list[str]) -> None:
         text = "".join(rows)
         if not text.isascii():  # a fault text from a driver may hold anything
             text = text.encode("ascii", "backslashreplace").decode("ascii")
         offset, text, self._end, self._last = layout(text, self._end, self._last)
         _write_all(self._fd, text.encode("ascii"), offset)
+
+    def _finish(self) -> None:
+        os.close(self._fd)
+        self._fd = None
 
 
 def _write_all(fd: int, data: bytes, offset: int) -> None:

@@ -14,57 +14,36 @@ from __future__ import annotations
 
 import json
 import math
-import queue
-import threading
 import time
 from pathlib import Path
 from typing import Any, Callable, Optional
 
 from rip_daemon.service.live import EVENT_SCHEMA, STATE_FIELDS, STATE_SCHEMA
-from rip_daemon.service.telemetry_files import PathLock, rotate
+from rip_daemon.service.telemetry import ThreadedWriter
 
 PROFILE = "rip-daemon"
 
 
-class McapTelemetryWriter:
-    """`TelemetryWriter`'s interface, writing MCAP (needs the `mcap` package, the live extra)."""
+class McapTelemetryWriter(ThreadedWriter):
+    """The CSV writer's life and interface (`ThreadedWriter`), writing MCAP (the `mcap` package,
+    the live extra)."""
 
     def __init__(self, path: str | Path, chunk_rows: int = 200, *, keep: Optional[int] = None,
                  flush_s: float = 1.0, clock: Callable[[], float] = time.monotonic) -> None:
         try:
-            import mcap.writer  # noqa: F401 - here, so a missing package is a clear error at build time
+            import mcap.writer  # noqa: F401 - here, so a missing package is a clear error when the run is built
         except ImportError:
             raise OSError("telemetry.format mcap needs the mcap package: pip install 'rip-daemon[live]'") from None
-        self.path = Path(path)
-        self.keep = keep
-        self.rotated_to: Optional[Path] = None
-        self.deleted: list[Path] = []
-        self.rows = 0
-        self._lock = PathLock.acquire(self.path)
-        self._chunk: list[tuple] = []
-        self._chunk_rows = chunk_rows
-        self._flush_s = flush_s
-        self._now = clock
-        self._due = clock() + flush_s
-        self._queue: queue.SimpleQueue = queue.SimpleQueue()
-        self._error: Optional[BaseException] = None
-        self._thread: Optional[threading.Thread] = None
+        super().__init__(path, chunk_rows, keep=keep, flush_s=flush_s, clock=clock)
         self._file: Any = None
         self._writer: Any = None
-        self._closed = False
         self._epoch = time.time() - time.monotonic()
+        self._written = 0
 
-    def start(self) -> None:
-        if self._closed:
-            raise ValueError(f"telemetry: {self.path} is closed")
-        if self._thread is None:
-            self._begin()
-
-    def _begin(self) -> None:
+    def _open(self) -> None:
         from mcap.writer import CompressionType, Writer
 
-        self.rotated_to, self.deleted = rotate(self.path, self.keep)
-        self._file = open(self.path, "xb")  # noqa: SIM115 - closed by close()
+        self._file = open(self.path, "xb")  # noqa: SIM115 - closed by _finish()
         writer = Writer(self._file, compression=CompressionType.NONE)
         writer.start(profile=PROFILE, library="rip-daemon")
         state = writer.register_schema("rip.State", "jsonschema", json.dumps(STATE_SCHEMA).encode())
@@ -75,59 +54,24 @@ class McapTelemetryWriter:
         self._t0: Optional[float] = None
         self._last_state: Optional[str] = None
         self._last_fault: Optional[str] = None
-        self._thread = threading.Thread(target=self._drain, name="telemetry-writer", daemon=True)
-        self._thread.start()
-        self._due = self._now() + self._flush_s
 
-    def record(self, t: float, r: float, alpha: float, beta: float, ad_hat: float, bd_hat: float,
-               u: float, state: str, latency_us: float, compute_us: float,
-               truth: tuple[float, float, float, float] | None, fault: str | None = None) -> None:
-        """One tick (the CSV writer's arguments); the thread encodes it."""
-        self._chunk.append((t, r, alpha, beta, ad_hat, bd_hat, u, str(state), latency_us, compute_us,
-                            *(truth if truth is not None else (None, None, None, None)), fault))
-        self.rows += 1
-        if len(self._chunk) >= self._chunk_rows or self._now() >= self._due:
-            self._queue.put(self._chunk)
-            self._chunk = []
-            self._due = self._now() + self._flush_s
+    def _encode(self, t: float, r: float, alpha: float, beta: float, ad_hat: float, bd_hat: float,
+                u: float, state: str, latency_us: float, compute_us: float,
+                truth: tuple[float, float, float, float] | None, fault: str | None) -> tuple:
+        """The row as a tuple: the thread turns it into JSON."""
+        return (t, r, alpha, beta, ad_hat, bd_hat, u, str(state), latency_us, compute_us,
+                *(truth if truth is not None else (None, None, None, None)), fault)
 
-    def close(self) -> None:
-        """Write every row, finish the file (summary, footer), release the lock; idempotent."""
-        if self._closed:
-            return
-        self._closed = True
+    def _write(self, rows: list) -> None:
+        for row in rows:
+            self._write_row(row)
+        self._writer.flush()  # a whole chunk in the file: what a SIGKILL leaves is readable
+
+    def _finish(self) -> None:
         try:
-            if self._chunk:
-                self._queue.put(self._chunk)
-                self._chunk = []
-            if self._thread is None and self.rows:
-                self._begin()
-            if self._thread is not None:
-                self._queue.put(None)
-                self._thread.join()
-                try:
-                    self._writer.finish()
-                except Exception as exc:  # noqa: BLE001 - reported below like a write error
-                    self._error = self._error or exc
-                self._file.close()
+            self._writer.finish()
         finally:
-            self._lock.release()
-        if self._error is not None:
-            raise OSError(f"telemetry: writing {self.path} failed: {self._error}")
-
-    def _drain(self) -> None:
-        while True:
-            rows = self._queue.get()
-            if rows is None:
-                break
-            if self._error is not None:
-                continue
-            try:
-                for row in rows:
-                    self._write_row(row)
-                self._writer.flush()  # a whole chunk in the file: what a SIGKILL leaves is readable
-            except Exception as exc:  # noqa: BLE001 - reported by close()
-                self._error = exc
+            self._file.close()
 
     def _write_row(self, row: tuple) -> None:
         t = row[0]
@@ -137,8 +81,9 @@ class McapTelemetryWriter:
         message = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                    for k, v in zip(STATE_FIELDS, row[:-1])}
         message["timestamp"] = stamp_ns / 1e9
+        self._written += 1
         self._writer.add_message(self._state_channel, stamp_ns, json.dumps(message).encode(), stamp_ns,
-                                 sequence=self.rows)
+                                 sequence=self._written)
         state, fault = row[7], row[-1]
         if state != self._last_state:
             self._event(stamp_ns, t, "state", f"{self._last_state or 'start'} -> {state}")
