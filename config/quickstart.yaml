@@ -1,7 +1,7 @@
 # Quick start: the daemon on the simulated plant in real time (wall clock, 200 Hz), with the
-# paper's experiment schedule (Section 4.2.3). A simulated hand holds the pendulum up for the
-# first second, as on the bench; balancing engages once it has been upright and still for
-# limits.engage_hold, and the reference time starts then.
+# paper's experiment schedule (Section 4.2.3). A simulated hand holds the pendulum up, as on the
+# bench, until balancing engages (once it has been upright and still for limits.engage_hold) or
+# at the latest for the first second; the reference time starts at the engagement.
 plant:
   arm_mass: 0.095
   pendulum_mass: 0.024

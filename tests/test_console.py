@@ -35,9 +35,9 @@ def test_each_reference_change_is_an_event_and_waiting_gives_a_hint_a_second(pap
     session.run(45.0)
     refs = [f for e, f in log.events if e == "reference"]
     assert [r["change"] for r in refs] == [1, 2, 3, 4]
-    assert [round(r["to_rad"], 4) for r in refs] == [0.7854, 0.0, -1.0472, 1.5708]
+    assert [round(r["to_rad"], 4) for r in refs] == [0.7854, 0.0, -1.0472, 1.5708]  # the levels, unrounded
     hints = [f["hint"] for e, f in log.events if e == "waiting"]
-    assert 1 <= len(hints) <= 2 and all("balancing engages below 0.1 rad" in h for h in hints)
+    assert 1 <= len(hints) <= 2 and all("balancing engages" in h and "0.5 s" in h for h in hints)
 
 
 def test_no_hints_for_the_journal(paper_config):
@@ -51,6 +51,7 @@ def test_the_hint_says_what_it_waits_for(paper_config):
     sup = Supervisor(paper_config.limits, 0.005)
     text = waiting_hint(sup, 0.0, 0.42)
     assert "|beta| 0.42 rad from upright" in text and "below 0.1 rad held nearly still for 0.5 s" in text
+    assert waiting_hint(sup, 0.0, 0.02).startswith("waiting: upright (|beta| 0.02 rad); balancing engages once")
     assert "swing-up" not in text and "no reading" in waiting_hint(sup, 0.0, float("nan"))
     from rip_daemon.config import SwingUpConfig
 
@@ -90,7 +91,7 @@ def test_start_on_a_terminal_is_human_and_in_the_journal_json(tmp_path):
     assert proc.returncode == 0, text
     lines = [line for line in text.splitlines() if line.strip()]
     assert not any(line.lstrip().startswith("{") for line in lines)  # no JSON on a terminal
-    assert "waiting: |beta|" in text and "reference" in text
+    assert "waiting: upright" in text and "held nearly still" in text and "reference" in text
     assert "49.926312" not in text and "49.93" in text  # K, rounded
     journal = cli("start", "--config", str(cfg), "--duration", "1")  # stderr is a pipe: JSON, full precision
     records = [json.loads(line) for line in journal.stderr.splitlines() if line.startswith("{")]

@@ -29,7 +29,7 @@ def status_text(status: dict[str, Any]) -> str:
     return "\n".join([
         f"state {status['state']}  t {number_text(status['t'], '.2f', 's')}  alpha {angle_text(status['alpha'])}  "
         f"beta {angle_text(status['beta'])}  r {angle_text(status['r'])}"
-        + (f"  target {angle_text(status['target'])}" if status.get("target") is not None else ""),
+        + (f"  planned end {angle_text(status['target'])}" if status.get("target") is not None else ""),
         f"u {u}  fault: {fault}",
         f"ticks {t['ticks']}  overruns {t['overruns']}  latency p50/p99/max "
         f"{number_text(t['latency_us_p50'], '.0f', 'us')} / {number_text(t['latency_us_p99'], '.0f', 'us')} / "

@@ -65,7 +65,7 @@ def rich_view(status: dict[str, Any]) -> Any:
     for name in ("alpha", "beta", "r"):
         table.add_row(name, angle_text(status[name]))
     if status.get("target") is not None:
-        table.add_row("target", angle_text(status["target"]))
+        table.add_row("planned end", angle_text(status["target"]) + " (where the schedule and moves end)")
     table.add_row("u", ("unknown (not confirmed)" if u is None else f"{u:+.2f} V")
                   + (f" of +/-{limit:g} V" if limit else "") + "  " + voltage_bar(u, limit))
     table.add_row("latency", f"p50 {number_text(t['latency_us_p50'], '.0f', 'us')}, "

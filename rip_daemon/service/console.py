@@ -40,7 +40,7 @@ class ConsoleEvents:
         change = loop.reference_segment
         if change is not None and (change[2], change[0]) != self._last_change:
             self._last_change = (change[2], change[0])
-            self._log.info("reference", change=change[0], to_rad=round(change[1], 4), t=round(loop.t, 3))
+            self._log.info("reference", change=change[0], to_rad=change[1], t=loop.t)  # the terminal rounds
             self._to_live(loop.t, "reference", f"reference change {change[0]}: to {change[1]:+.4f} rad")
         if self._hints and loop.supervisor.state is State.WAITING and self._throttle.ready(loop.t):
             self._log.info("waiting", hint=waiting_hint(loop.supervisor, loop.alpha, loop.beta))
@@ -72,8 +72,12 @@ def waiting_hint(sup: Any, alpha: float, beta: float) -> str:
     if not math.isfinite(beta):
         return "waiting: no reading yet"
     up = abs(math.remainder(beta, 2.0 * math.pi))
-    text = (f"waiting: |beta| {up:.2f} rad from upright; balancing engages below {lim.engage_angle:g} rad "
-            f"held nearly still for {lim.engage_hold:g} s")
+    if up < lim.engage_angle:
+        text = (f"waiting: upright (|beta| {up:.2f} rad); balancing engages once it has been held nearly still "
+                f"for {lim.engage_hold:g} s")
+    else:
+        text = (f"waiting: |beta| {up:.2f} rad from upright; balancing engages below {lim.engage_angle:g} rad "
+                f"held nearly still for {lim.engage_hold:g} s")
     swing = sup.swing_up
     if swing is not None and sup.swing_allowed:
         from rip_daemon.safety.supervisor import SWING_START_ARM_FRACTION
