@@ -22,7 +22,7 @@ from hal.errors import first_line
 from rip_daemon.errors import DEFAULT_SOCKET
 from rip_daemon.control.reference import Step
 from rip_daemon.schema import ConfigError, convert, from_mapping, key_text, number
-from rip_daemon.service.live import LiveConfig, parse_host_port
+from rip_daemon.service.live import LiveConfig, parse_host_port  # noqa: I001 - config-only part of live
 
 MAX_CONFIG_BYTES = 1 << 20
 

@@ -17,6 +17,7 @@ import yaml
 
 from rip_daemon.config import parse_config
 from rip_daemon.schema import ConfigError
+from rip_daemon.safety.faults import State
 from rip_daemon.service.live import LiveConfig, LiveTelemetry
 from tests.conftest import REPO
 from tests.daemon_helpers import cli, spawn, stopped_event, telemetry, wait_for_state, write_config
@@ -138,24 +139,25 @@ def test_udp_datagrams_batch_ticks_with_their_own_timestamps(tmp_path):
 
 
 def test_a_stalled_publisher_never_holds_up_the_loop_and_its_drops_are_counted():
-    class Stalled(LiveTelemetry):
-        def _run(self) -> None:  # a viewer path that never gets anywhere
-            self._stop.wait()
+    import os
+    import signal
 
-    live = Stalled(LiveConfig(udp="127.0.0.1:9", queue=50))
+    live = LiveTelemetry(LiveConfig(udp="127.0.0.1:9", queue=50))
     live.start()
+    os.kill(live._proc.pid, signal.SIGSTOP)  # the publisher process stops reading: the pipe fills
     loop = SimpleNamespace(t=0.0, r=0.0, alpha=0.0, beta=0.0, u=0.0, last_latency_us=1.0, last_compute_us=2.0,
-                           supervisor=SimpleNamespace(state="balancing"), reference_segment=None,
+                           supervisor=SimpleNamespace(state=State.BALANCING), reference_segment=None,
                            controller=SimpleNamespace(alpha_dot_hat=0.0, beta_dot_hat=0.0),
                            driver=SimpleNamespace())
-    started = time.perf_counter()
-    for k in range(1000):
-        loop.t = k * PERIOD
-        live.poll(loop)
-    per_tick = (time.perf_counter() - started) / 1000
-    live.close()
-    assert live.dropped == 950 and len(live._samples) == 50
-    assert per_tick < 1e-3  # a generous bound: it is a deque append, the loop's budget is 5 ms
+    try:
+        for k in range(20000):  # far more than a pipe holds: every write returns at once
+            loop.t = k * PERIOD
+            live.poll(loop)
+    finally:
+        os.kill(live._proc.pid, signal.SIGCONT)
+        live.close()
+    assert live.queue_dropped > 10000 and live.dropped >= live.queue_dropped  # dropped and counted, not waited for
+    assert live.failed is None
 
 
 def test_bad_live_config_is_one_line_naming_the_key(tmp_path):

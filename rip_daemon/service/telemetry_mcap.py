@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Optional
 
-from rip_daemon.service.live import EVENT_SCHEMA, STATE_FIELDS, STATE_SCHEMA
+from rip_daemon.service.live_schemas import EVENT_SCHEMA, STATE_FIELDS, STATE_SCHEMA
 from rip_daemon.service.telemetry import ThreadedWriter
 
 PROFILE = "rip-daemon"
