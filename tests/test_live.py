@@ -181,3 +181,34 @@ def test_a_taken_foxglove_port_ends_the_start_before_the_device_opens(tmp_path):
     assert len(proc.stderr.strip().splitlines()) == 1 and "telemetry.live.foxglove: cannot serve" in proc.stderr
     assert not (tmp_path / "telemetry.csv").exists()  # the run never started
 
+
+
+def test_a_long_event_is_shortened_and_still_json():
+    import struct as _struct
+
+    from rip_daemon.service.live_wire import EVENT, MAX_EVENT_BYTES, decode_event, encode_event
+
+    record = encode_event({"t": 1.5, "kind": "fault", "text": "x" * 10000, "timestamp": 1.0})
+    (length,) = _struct.unpack_from("<H", record, 1)
+    assert record[:1] == EVENT.kind and len(record) == 3 + length and length <= MAX_EVENT_BYTES
+    event = decode_event(record[3:])
+    assert event["t"] == 1.5 and event["kind"] == "fault" and event["text"].endswith("...")
+
+
+def test_a_publisher_that_dies_is_reported_and_the_loop_carries_on():
+    import os
+    import signal
+
+    live = LiveTelemetry(LiveConfig(udp="127.0.0.1:9"))
+    live.start()
+    os.kill(live._proc.pid, signal.SIGKILL)
+    live._proc.wait()
+    loop = SimpleNamespace(t=0.0, r=0.0, alpha=0.0, beta=0.0, u=0.0, last_latency_us=1.0, last_compute_us=2.0,
+                           supervisor=SimpleNamespace(state=State.BALANCING), reference_segment=None,
+                           controller=SimpleNamespace(alpha_dot_hat=0.0, beta_dot_hat=0.0),
+                           driver=SimpleNamespace())
+    for k in range(10):
+        loop.t = k * PERIOD
+        live.poll(loop)  # the first write finds the pipe broken; none raises
+    assert live.failed is not None and "ended" in live.failed
+    live.close()

@@ -26,7 +26,8 @@ from rip_daemon.errors import UsageError
 from rip_daemon.service.live_wire import SAMPLE, encode_event, encode_sample
 
 _START_TIMEOUT_S = 20.0  # importing the SDK and binding its port
-_F_SETPIPE_SZ = 1031     # fcntl: a pipe's capacity (Linux)
+_F_SETPIPE_SZ, _F_GETPIPE_SZ = 1031, 1032  # fcntl: a pipe's capacity (Linux)
+_CLOSE_WAIT_S = 2.0      # for the publisher to send what it has (systemd's TimeoutStopSec is 5 s)
 
 
 @dataclass(frozen=True)
@@ -44,7 +45,8 @@ class LiveConfig:
     foxglove: Optional[FoxgloveConfig] = None
     udp: Optional[str] = None   # HOST:PORT of PlotJuggler's UDP server
     udp_batch: int = field(default=10, metadata={"positive": True, "max": 200})  # ticks per datagram
-    queue: int = field(default=2000, metadata={"positive": True, "max": 1_000_000})  # ticks the publisher may lag
+    # ticks the publisher may lag: the pipe's size, within the kernel's pipe-max-size (1 MiB: 9198)
+    queue: int = field(default=2000, metadata={"positive": True, "max": 9000})
 
 
 def parse_host_port(text: str, key: str = "telemetry.live.udp") -> tuple[str, int]:
@@ -70,11 +72,14 @@ class LiveTelemetry:
         self._epoch = time.time() - time.monotonic()  # wall clock = monotonic + this
         self._t0_mono: Optional[float] = None
         self._rest = b""
+        self.pipe_ticks = 0      # ticks the pipe holds (what the kernel granted of `queue`)
 
     @property
     def dropped(self) -> int:
         """Everything a viewer path dropped: records with no room in the pipe, datagrams not taken."""
         self._read_reports()
+        if self._proc is not None and self._proc.poll() is not None and self.failed is None:
+            self.failed = f"the publisher process ended (exit {self._proc.returncode})"
         return self.queue_dropped + self.send_dropped
 
     @property
@@ -108,27 +113,40 @@ class LiveTelemetry:
             cmd += ["--udp", cfg.udp]
         try:
             self._proc = subprocess.Popen(cmd, pass_fds=(read_end,), stdin=subprocess.DEVNULL,
-                                          stdout=subprocess.PIPE)
+                                          stdout=subprocess.PIPE, start_new_session=True)  # no Ctrl-C of its own
+        except OSError as exc:
+            os.close(write_end)
+            raise UsageError(f"telemetry.live: cannot start the publisher ({exc.strerror or exc})") from None
         finally:
             os.close(read_end)
         first = self._first_line()
         if not first.startswith("ready "):
             os.close(write_end)
-            self._proc.wait(timeout=5)
-            self._proc = None
+            self._end_process(kill=True)
             raise UsageError(first[6:] if first.startswith("error ") else
                              f"telemetry.live: the publisher did not start ({first or 'no answer'})")
         port = first.split(" ", 1)[1]
         self._port = int(port) if port.isdigit() else None
         os.set_blocking(write_end, False)
-        try:  # room for `queue` ticks in the pipe (the kernel rounds up; its limit may refuse more)
-            import fcntl
-
-            fcntl.fcntl(write_end, _F_SETPIPE_SZ, cfg.queue * SAMPLE.size)
-        except OSError:
-            pass
+        self.pipe_ticks = self._size_pipe(write_end, cfg.queue)
         self._fd = write_end
         os.set_blocking(self._proc.stdout.fileno(), False)  # type: ignore[union-attr]
+
+    @staticmethod
+    def _size_pipe(fd: int, ticks: int) -> int:
+        """Ask for room for `ticks` records, within the kernel's pipe-max-size; the room there is."""
+        try:
+            import fcntl
+
+            try:
+                with open("/proc/sys/fs/pipe-max-size") as f:
+                    most = int(f.read())
+            except (OSError, ValueError):
+                most = 1 << 20
+            fcntl.fcntl(fd, _F_SETPIPE_SZ, min(ticks * SAMPLE.size, most))
+            return fcntl.fcntl(fd, _F_GETPIPE_SZ) // SAMPLE.size
+        except OSError:
+            return 65536 // SAMPLE.size
 
     def _first_line(self) -> str:
         """The publisher's first line (`ready ...` or `error ...`), or "" if none came in time."""
@@ -199,14 +217,22 @@ class LiveTelemetry:
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
-        if self._proc is not None:
-            try:
-                self._proc.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                self._proc.kill()
-                self._proc.wait()
-            self._read_reports()  # the publisher has ended: what it said is all there
-            if self._proc.returncode not in (0, None) and self.failed is None:
-                self.failed = f"the publisher process exited with {self._proc.returncode}"
-            self._proc.stdout.close()  # type: ignore[union-attr]
-            self._proc = None
+        self._end_process(kill=False)
+
+    def _end_process(self, kill: bool) -> None:
+        proc, self._proc = self._proc, None
+        if proc is None:
+            return
+        if kill:
+            proc.kill()
+        try:
+            proc.wait(timeout=_CLOSE_WAIT_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        self._proc = proc
+        self._read_reports()  # it has ended: what it said is all there
+        self._proc = None
+        if not kill and proc.returncode != 0 and self.failed is None:
+            self.failed = f"the publisher process exited with {proc.returncode}"
+        proc.stdout.close()  # type: ignore[union-attr]

@@ -16,6 +16,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import socket
 import struct
 import sys
@@ -28,6 +29,10 @@ from rip_daemon.service.live_schemas import EVENT_SCHEMA, NUMBER_FIELDS, STATE_S
 _REPORT_S = 1.0
 
 
+class PublisherError(Exception):
+    """The publisher cannot serve as configured; the text names the key."""
+
+
 class Publisher:
     """Foxglove channels and a UDP socket, fed one record at a time."""
 
@@ -38,12 +43,19 @@ class Publisher:
         if foxglove_at is not None:
             import foxglove
 
-            self.server = foxglove.start_server(name="rip-daemon", host=foxglove_at[0], port=foxglove_at[1])
+            try:
+                self.server = foxglove.start_server(name="rip-daemon", host=foxglove_at[0], port=foxglove_at[1])
+            except Exception as exc:  # the SDK's own error type
+                raise PublisherError(f"telemetry.live.foxglove: cannot serve on {foxglove_at[0]}:{foxglove_at[1]} "
+                                     f"({exc})") from None
             self._state = foxglove.Channel("/rip/state", schema=STATE_SCHEMA, message_encoding="json")
             self._events = foxglove.Channel("/rip/events", schema=EVENT_SCHEMA, message_encoding="json")
         self._udp: Optional[socket.socket] = None
         if udp_at is not None:
-            family, _, _, _, self._address = socket.getaddrinfo(*udp_at, type=socket.SOCK_DGRAM)[0]
+            try:
+                family, _, _, _, self._address = socket.getaddrinfo(*udp_at, type=socket.SOCK_DGRAM)[0]
+            except OSError as exc:
+                raise PublisherError(f"telemetry.live.udp: cannot resolve {udp_at[0]} ({exc})") from None
             self._udp = socket.socket(family, socket.SOCK_DGRAM)
             self._udp.setblocking(False)
         self._batch: list[dict[str, Any]] = []
@@ -141,24 +153,30 @@ def main(argv: Optional[list[str]] = None) -> int:
     ap.add_argument("--udp")
     ap.add_argument("--batch", type=int, default=10)
     args = ap.parse_args(argv)
-    try:  # never real-time: under systemd CPUSchedulingResetOnFork does this too
+    try:  # never real-time, on any CPU: under systemd CPUSchedulingResetOnFork does the first too
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        os.sched_setaffinity(0, range(os.cpu_count() or 1))
     except (AttributeError, OSError):
         pass
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # it ends at the pipe's end, after the
+        signal.signal(sig, signal.SIG_IGN)                        # daemon's last tick, not before
+    out = sys.stdout.fileno()
 
     def say(line: str) -> None:
-        sys.stdout.write(line + "\n")
-        sys.stdout.flush()
+        try:
+            os.write(out, (line + "\n").encode())
+        except BlockingIOError:  # the daemon is not reading: the next count replaces this one
+            pass
 
     try:
         publisher = Publisher(_host_port(args.foxglove), _host_port(args.udp), args.batch)
     except ImportError:
         say("error telemetry.live.foxglove needs the foxglove-sdk package: pip install 'rip-daemon[live]'")
         return 2
-    except Exception as exc:  # a taken port, a host that does not resolve: one line for the daemon
-        where = "telemetry.live.foxglove" if args.foxglove else "telemetry.live.udp"
-        say(f"error {where}: cannot serve on {args.foxglove or args.udp} ({type(exc).__name__}: {exc})")
+    except PublisherError as exc:  # a taken port, a host that does not resolve: one line for the daemon
+        say(f"error {exc}")
         return 2
+    os.set_blocking(out, False)  # a report never stalls the publishing
     say(f"ready {publisher.server.port if publisher.server is not None else '-'}")
     try:
         serve(args.fd, publisher, say)

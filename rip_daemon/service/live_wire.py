@@ -37,7 +37,10 @@ def encode_sample(wall: float, state: State, numbers: tuple) -> bytes:
 
 
 def encode_event(event: dict[str, Any]) -> bytes:
-    data = json.dumps(event, separators=(",", ":")).encode()[:MAX_EVENT_BYTES]
+    data = json.dumps(event, separators=(",", ":")).encode()
+    if len(data) > MAX_EVENT_BYTES:  # shorten the text, not the JSON: it must still parse
+        cut = dict(event, text=event.get("text", "")[:MAX_EVENT_BYTES // 8] + "...")
+        data = json.dumps(cut, separators=(",", ":")).encode()
     return EVENT.record.pack(EVENT.kind, len(data)) + data
 
 
