@@ -33,7 +33,7 @@ SHORT = {
     "identify_sim": ["benchmarks/identify_sim.py", "--trials", "5"],
     "swing_up": ["benchmarks/swing_up.py"],
     "shaping": ["benchmarks/shaping.py"],
-    "live_latency": ["benchmarks/live_latency.py", "--rounds", "3", "--seconds", "20"],
+    "live_latency": ["benchmarks/live_latency.py", "--rounds", "5", "--seconds", "15"],
 }
 LONG = {
     "run_10min": ["benchmarks/soak.py", "--seconds", "600"],
