@@ -148,7 +148,7 @@ def test_a_stalled_publisher_never_holds_up_the_loop_and_its_drops_are_counted()
     loop = SimpleNamespace(t=0.0, r=0.0, alpha=0.0, beta=0.0, u=0.0, last_latency_us=1.0, last_compute_us=2.0,
                            supervisor=SimpleNamespace(state=State.BALANCING), reference_segment=None,
                            controller=SimpleNamespace(alpha_dot_hat=0.0, beta_dot_hat=0.0),
-                           driver=SimpleNamespace())
+                           driver=SimpleNamespace(), last_truth=None)
     try:
         for k in range(20000):  # far more than a pipe holds: every write returns at once
             loop.t = k * PERIOD
@@ -206,7 +206,7 @@ def test_a_publisher_that_dies_is_reported_and_the_loop_carries_on():
     loop = SimpleNamespace(t=0.0, r=0.0, alpha=0.0, beta=0.0, u=0.0, last_latency_us=1.0, last_compute_us=2.0,
                            supervisor=SimpleNamespace(state=State.BALANCING), reference_segment=None,
                            controller=SimpleNamespace(alpha_dot_hat=0.0, beta_dot_hat=0.0),
-                           driver=SimpleNamespace())
+                           driver=SimpleNamespace(), last_truth=None)
     for k in range(10):
         loop.t = k * PERIOD
         live.poll(loop)  # the first write finds the pipe broken; none raises

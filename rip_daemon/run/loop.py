@@ -48,6 +48,7 @@ class ControlLoop:
         self._t_ref: Optional[float] = None
         self.last_latency_us = 0.0     # the last recorded tick's, for live viewers
         self.last_compute_us = 0.0
+        self.last_truth: Optional[tuple[float, float, float, float]] = None  # the sim's true state then
         self.supervisor = supervisor
         self.clock = clock
         self.period_s = period_s
@@ -219,8 +220,8 @@ class ControlLoop:
         self.ticks += 1
         self.t, self.r, self.alpha, self.beta, self.u = t, r, alpha, beta, u
         state = self.supervisor.state
+        truth = self.last_truth = self._truth() if self._truth is not None else None  # read once a tick
         if self.telemetry is not None:
-            truth = self._truth() if self._truth is not None else None
             fault = self.supervisor.fault_reason if state is State.FAULT else None
             self.telemetry.record(t, r, alpha, beta, self.controller.alpha_dot_hat,
                                   self.controller.beta_dot_hat, u, state, late * 1e6, compute_us, truth, fault)

@@ -83,10 +83,6 @@ class LiveTelemetry:
         return self.queue_dropped + self.send_dropped
 
     @property
-    def events_dropped(self) -> int:
-        return 0  # events share the pipe: a dropped one counts in queue_dropped
-
-    @property
     def endpoints(self) -> list[str]:
         """Where it streams, for status and the start log."""
         out = []
@@ -170,10 +166,9 @@ class LiveTelemetry:
         if self._t0_mono is None:
             self._t0_mono = time.monotonic() - loop.t
         ctrl = loop.controller
-        truth = loop.driver.ground_truth() if hasattr(loop.driver, "ground_truth") else (math.nan,) * 4
-        u = loop.u if loop.u == loop.u else math.nan
+        truth = loop.last_truth if loop.last_truth is not None else (math.nan,) * 4  # what the row recorded
         self._send(encode_sample(self._epoch + self._t0_mono + loop.t, loop.supervisor.state,
-                                 (loop.t, loop.r, loop.alpha, loop.beta, ctrl.alpha_dot_hat, ctrl.beta_dot_hat, u,
+                                 (loop.t, loop.r, loop.alpha, loop.beta, ctrl.alpha_dot_hat, ctrl.beta_dot_hat, loop.u,
                                   loop.last_latency_us, loop.last_compute_us, *truth)))
 
     def event(self, t: float, kind: str, text: str) -> None:
