@@ -146,23 +146,27 @@ class Reference:
             level += step.amplitude
         self._set(segments)
 
+    def _kept(self, now: float) -> list[Segment]:
+        """What a move asked at `now` keeps: everything started, and the moves waiting (the
+        schedule's future steps go)."""
+        return [s for s in self._segments if s.start <= now + 1e-9 or s.move]
+
     def queue_end(self, now: float) -> tuple[float, int]:
         """(the level a move asked now would start from, how many run-time moves wait): no planning."""
-        kept = [s for s in self._segments if s.start <= now + 1e-9 or s.move]
+        kept = self._kept(now)
         waiting = sum(1 for s in kept if s.move and s.start > now + 1e-9)
         return (kept[-1].to if kept else 0.0), waiting
 
     def preview(self, angle: float, now: float) -> tuple[Segment, int]:
         """The move to `angle` asked at reference time `now`, planned but not yet taken, and how
         many run-time moves are already waiting to start."""
-        kept = [s for s in self._segments if s.start <= now + 1e-9 or s.move]  # the schedule's future steps go
-        waiting = sum(1 for s in kept if s.move and s.start > now + 1e-9)
-        return self._segment(max(now, self._end(kept)), kept[-1].to if kept else 0.0, angle, move=True), waiting
+        level, waiting = self.queue_end(now)
+        return self._segment(max(now, self._end(self._kept(now))), level, angle, move=True), waiting
 
     def take(self, segment: Segment, now: float) -> None:
         """Run a previewed move after everything already planned (it ends the schedule)."""
         self._moved = True
-        kept = [s for s in self._segments if s.start <= now + 1e-9 or s.move]
+        kept = self._kept(now)
         i = bisect.bisect_right([s.start for s in kept], now + 1e-9) - 1
         self._set(kept[max(i, 0):] + [segment])  # what has run is dropped: the list stays short
 
