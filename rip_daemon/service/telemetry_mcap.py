@@ -38,6 +38,7 @@ class McapTelemetryWriter(ThreadedWriter):
         self._file: Any = None
         self._writer: Any = None
         self._epoch = time.time() - time.monotonic()
+        self._t0: Optional[float] = None  # the monotonic time of t = 0, taken at the first tick
         self._written = 0
 
     def _open(self) -> None:
@@ -51,14 +52,16 @@ class McapTelemetryWriter(ThreadedWriter):
         self._state_channel = writer.register_channel("/rip/state", "json", state)
         self._event_channel = writer.register_channel("/rip/events", "json", event)
         self._writer = writer
-        self._t0: Optional[float] = None
         self._last_state: Optional[str] = None
         self._last_fault: Optional[str] = None
 
     def _encode(self, t: float, r: float, alpha: float, beta: float, ad_hat: float, bd_hat: float,
                 u: float, state: str, latency_us: float, compute_us: float,
                 truth: tuple[float, float, float, float] | None, fault: str | None) -> tuple:
-        """The row as a tuple: the thread turns it into JSON."""
+        """The row as a tuple: the thread turns it into JSON. (Here, in the tick, the first row
+        fixes t = 0 on the wall clock: in the thread it would be up to a flush late.)"""
+        if self._t0 is None:
+            self._t0 = time.monotonic() - t
         return (t, r, alpha, beta, ad_hat, bd_hat, u, str(state), latency_us, compute_us,
                 *(truth if truth is not None else (None, None, None, None)), fault)
 
@@ -75,9 +78,7 @@ class McapTelemetryWriter(ThreadedWriter):
 
     def _write_row(self, row: tuple) -> None:
         t = row[0]
-        if self._t0 is None:
-            self._t0 = time.monotonic() - t
-        stamp_ns = int((self._epoch + self._t0 + t) * 1e9)
+        stamp_ns = int((self._epoch + self._t0 + t) * 1e9)  # type: ignore[operator]
         message = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                    for k, v in zip(STATE_FIELDS, row[:-1])}
         message["timestamp"] = stamp_ns / 1e9
