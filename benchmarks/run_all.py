@@ -30,7 +30,7 @@ SHORT = {
     "frozen_encoder": ["benchmarks/frozen_encoder.py", "--hours", "1"],
     "friction_compensation": ["benchmarks/friction_compensation.py"],
     "robustness_speed": ["benchmarks/robustness_speed.py"],
-    "identify_sim": ["benchmarks/identify_sim.py", "--trials", "5"],
+    "identify_sim": ["benchmarks/identify_sim.py", "--trials", "10"],
     "swing_up": ["benchmarks/swing_up.py"],
     "shaping": ["benchmarks/shaping.py"],
     "live_latency": ["benchmarks/live_latency.py", "--rounds", "5", "--seconds", "15"],

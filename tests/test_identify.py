@@ -29,10 +29,12 @@ def sim_driver(config, clock, *, initial_state=HANGING, **sim):
 
 
 def hidden_rig(plant):
-    """A rig 10-30 % off Table 1 in five parameters, with dry friction and a deadband."""
-    truth = dataclasses.replace(plant, arm_mass=plant.arm_mass * 0.88, arm_length=plant.arm_length * 1.25,
-                                pendulum_damping=plant.pendulum_damping * 1.19,
-                                torque_constant=plant.torque_constant * 1.23, arm_friction=plant.arm_friction * 0.72)
+    """A rig 15-30 % off Table 1 in five parameters, with dry friction and a deadband: the hardest
+    of benchmarks/identify_sim.py's rigs (seed 2, a weak motor on a heavy arm), where replaying
+    each segment from rates estimated without the plant left [A B] 3.2 % off."""
+    truth = dataclasses.replace(plant, arm_mass=plant.arm_mass * 1.15, arm_length=plant.arm_length * 1.26,
+                                pendulum_damping=plant.pendulum_damping * 1.21,
+                                torque_constant=plant.torque_constant * 0.70, arm_friction=plant.arm_friction * 0.78)
     return truth, {"plant": truth, "friction": FrictionConfig(arm_coulomb=0.003), "amplifier": AmplifierConfig(deadband=0.5)}
 
 

@@ -1,12 +1,15 @@
 """Fitting the model to recordings by simulation error (scipy.optimize.least_squares).
 
 The recordings are cut into segments of 1.5 s that no late or missing sample crosses (the rows'
-times say when each reading was taken); each is replayed from its measured start (angles as
-read, rates from a local quadratic fit, Savitzky-Golay) with the recorded voltages, and the
-simulated angles are compared with the readings tick by tick. The last quarter of the segments is
-held out: the fit never sees it, and its residual is the honest figure. Confidence intervals come
-from the Jacobian at the optimum (residuals treated as independent, which encoder quantisation
-makes optimistic).
+times say when each reading was taken); each is replayed from its start with the recorded
+voltages, and the simulated angles are compared with the readings tick by tick. A segment starts
+at its angles as read; its two starting rates, which no sensor gives, are estimated with the
+plant: a local quadratic fit (Savitzky-Golay) of the quantised angles is only the first guess,
+and its error, amplified along 1.5 s of replay, used to bias the plant (a 3.2 % [A B] error on
+one benchmark rig, 1.4 % with the rates fitted). The last quarter of the segments is held out:
+the fit never sees it, it is replayed from the first-guess rates, and its residual is the honest
+figure. Confidence intervals come from the Jacobian at the optimum, the starting rates counted
+as free (residuals treated as independent, which encoder quantisation makes optimistic).
 """
 
 from __future__ import annotations
@@ -18,12 +21,15 @@ from typing import Any, Sequence
 import numpy as np
 import scipy.optimize
 import scipy.signal
+import scipy.sparse
 
 from furuta import FurutaParameters
 from rip_daemon.identify.model import EXTRA, FITTED, NAMES, parameters_from, simulate_segment, theta_from
 
 SEGMENT_S = 1.5
 HELD_OUT = 0.25
+_RATE_CORRECTION_MAX = 5.0  # rad/s: the most a segment's starting rates may move from the first guess
+_GLOBAL = len(NAMES)  # fit-vector entries shared by every segment; then two starting rates each
 
 
 @dataclass(frozen=True)
@@ -73,12 +79,31 @@ def segments_of(rows: Sequence[Sequence[float]], period_s: float, skip_s: float 
 
 
 def _residuals(theta: np.ndarray, segments: Sequence[Segment], given: FurutaParameters, period_s: float) -> np.ndarray:
-    plant, coulomb, deadband = parameters_from(theta, given)
+    """Simulated minus measured angles, every segment; theta is the plant's part, then (when it is
+    longer) a correction to each segment's starting rates."""
+    plant, coulomb, deadband = parameters_from(theta[:_GLOBAL], given)
+    rates = theta[_GLOBAL:]
     parts = []
-    for seg in segments:
-        sim = np.asarray(simulate_segment(plant, coulomb, deadband, seg.x0, seg.volts, period_s))
+    for i, seg in enumerate(segments):
+        x0 = seg.x0
+        if rates.size:
+            x0 = (x0[0], x0[1], x0[2] + rates[2 * i], x0[3] + rates[2 * i + 1])
+        sim = np.asarray(simulate_segment(plant, coulomb, deadband, x0, seg.volts, period_s))
         parts.append(np.nan_to_num(sim - seg.measured, nan=10.0).ravel())
     return np.concatenate(parts)
+
+
+def _sparsity(segments: Sequence[Segment]) -> scipy.sparse.lil_matrix:
+    """Which residuals each fit-vector entry moves: the plant's all of them, a segment's rates
+    only that segment's (so one finite-difference pass perturbs every segment's rates at once)."""
+    out = scipy.sparse.lil_matrix((sum(2 * len(s.volts) for s in segments), _GLOBAL + 2 * len(segments)), dtype=int)
+    row = 0
+    for i, seg in enumerate(segments):
+        n = 2 * len(seg.volts)
+        out[row:row + n, :_GLOBAL] = 1
+        out[row:row + n, _GLOBAL + 2 * i:_GLOBAL + 2 * i + 2] = 1
+        row += n
+    return out
 
 
 def fit(recordings: Sequence[Sequence[Sequence[float]]], given: FurutaParameters, period_s: float,
@@ -94,20 +119,24 @@ def fit(recordings: Sequence[Sequence[Sequence[float]]], given: FurutaParameters
     if len(segments) < 2:
         raise ValueError("the recordings are too short to fit (need at least 3 s of experiment)")
     theta0 = np.array(theta_from(given, guess_coulomb, guess_deadband))
-    lower = np.concatenate([theta0[:len(FITTED)] - math.log(3.0), [0.0, 0.0]])
-    upper = np.concatenate([theta0[:len(FITTED)] + math.log(3.0), [0.05, 3.0]])
+    rate_room = np.full(2 * len(segments), _RATE_CORRECTION_MAX)
+    lower = np.concatenate([theta0[:len(FITTED)] - math.log(3.0), [0.0, 0.0], -rate_room])
+    upper = np.concatenate([theta0[:len(FITTED)] + math.log(3.0), [0.05, 3.0], rate_room])
+    theta0 = np.concatenate([theta0, np.zeros(2 * len(segments))])
     res = scipy.optimize.least_squares(_residuals, theta0, bounds=(lower, upper), x_scale="jac",
-                                       diff_step=1e-4, args=(segments, given, period_s), max_nfev=200)
-    plant, coulomb, deadband = parameters_from(res.x, given)
+                                       diff_step=1e-4, jac_sparsity=_sparsity(segments),
+                                       args=(segments, given, period_s), max_nfev=200)
+    plant, coulomb, deadband = parameters_from(res.x[:_GLOBAL], given)
     coulomb = coulomb if coulomb > 1e-7 else 0.0      # below what any rig has: report none
     deadband = deadband if deadband > 1e-4 else 0.0
     dof = max(1, res.fun.size - res.x.size)
     s2 = 2.0 * res.cost / dof
+    jac = res.jac.toarray() if scipy.sparse.issparse(res.jac) else np.asarray(res.jac)
     try:
-        cov = s2 * np.linalg.inv(res.jac.T @ res.jac)
-        sigma = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        cov = s2 * np.linalg.inv(jac.T @ jac)
+        sigma = np.sqrt(np.clip(np.diag(cov), 0.0, None))[:_GLOBAL]
     except np.linalg.LinAlgError:
-        sigma = np.full(res.x.size, np.inf)
+        sigma = np.full(_GLOBAL, np.inf)
     confidence: dict[str, tuple[float, float]] = {}
     for i, name in enumerate(NAMES):
         if name in EXTRA:
@@ -115,7 +144,7 @@ def fit(recordings: Sequence[Sequence[Sequence[float]]], given: FurutaParameters
         else:
             confidence[name] = (float(math.exp(res.x[i] - 1.96 * sigma[i])), float(math.exp(res.x[i] + 1.96 * sigma[i])))
     rms_fit = float(np.sqrt(np.mean(res.fun ** 2)))
-    rms_held = float(np.sqrt(np.mean(_residuals(res.x, held, given, period_s) ** 2))) if held else math.nan
+    rms_held = float(np.sqrt(np.mean(_residuals(res.x[:_GLOBAL], held, given, period_s) ** 2))) if held else math.nan
     return FitResult(plant=plant, arm_coulomb=coulomb, deadband=deadband, confidence=confidence,
                      residual_rms={"fit": rms_fit, "held_out": rms_held}, segments=(len(segments), len(held)),
                      evaluations=int(res.nfev))

@@ -27,7 +27,7 @@ def draw_fit(recordings: Sequence[Any], result: FitResult, period_s: float, path
             offset = t[-1]
     axes[0].set_ylabel("alpha (rad)")
     axes[1].set_ylabel("beta (rad)")
-    axes[1].set_xlabel("time in the fitted segments (s; each replayed from its measured start)")
+    axes[1].set_xlabel("time in the segments (s; each replayed from its angles as read, rates from a local fit)")
     axes[0].legend(loc="upper right")
     held = result.residual_rms["held_out"]
     axes[0].set_title(f"identify: residual RMS {1e3 * held:.2f} mrad held out" if held == held else "identify")
