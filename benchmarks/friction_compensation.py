@@ -4,7 +4,9 @@ The paper's LQR after a 1 rad step, on the ideal plant and on a rig with 0.003 N
 friction and a 0.65 V amplifier deadband (`driver.sim.friction`, `amplifier`), with and without
 integral action and compensation. For each: the largest true arm error and the arm's peak to
 peak over the second from 6.5 s to 7.5 s after the step (the limit cycle), the same from the
-readings, and the pendulum's largest |beta|. Lockstep sim, 2048-count encoders. Prints JSON.
+readings, and the pendulum's largest |beta|. Lockstep sim, 2048-count encoders (and, to show
+what the encoders' quantisation alone costs, the ideal plant and the compensated rig again at
+8192 counts, and the ideal plant's error in every 1 s window after the step). Prints JSON.
 
     python benchmarks/friction_compensation.py
 """
@@ -45,12 +47,15 @@ class VelocitySignOnly(Compensation):
 
 
 def case(base, *, rig: bool, integral: float | None = None, compensation: CompensationConfig | None = None,
-         naive: bool = False, seconds: float = 8.0) -> dict:
+         naive: bool = False, seconds: float = 8.0, counts: int | None = None,
+         windows: tuple[float, ...] = ()) -> dict:
     step = dataclasses.replace(base.reference.steps[0], at=0.0, amplitude=1.0)
     ctl = dataclasses.replace(base.controller, integral=IntegralConfig(integral) if integral else None,
                               compensation=compensation)
     config = dataclasses.replace(base, controller=ctl, reference=dataclasses.replace(base.reference, steps=(step,)))
-    changes = {"friction": FRICTION, "amplifier": DEADBAND} if rig else {}
+    changes: dict = {"friction": FRICTION, "amplifier": DEADBAND} if rig else {}
+    if counts is not None:
+        changes["encoder_counts_per_rev"] = counts
     config = with_sim_driver(config)
     sim = dataclasses.replace(config.driver.settings, **changes)
     config = dataclasses.replace(config, driver=dataclasses.replace(config.driver, sections={"sim": sim}))
@@ -72,7 +77,7 @@ def case(base, *, rig: bool, integral: float | None = None, compensation: Compen
     window = [r for r in rows if WINDOW[0] <= r[0] <= WINDOW[1] + 1e-9]
     true_alpha = [r[2] for r in window]
     read_alpha = [r[4] for r in window]
-    return {
+    out = {
         "fault": s.loop.supervisor.first_fault,
         "max_true_error_rad": round(max(abs(r[2] - r[1]) for r in window), 4),
         "true_peak_to_peak_rad": round(max(true_alpha) - min(true_alpha), 4),
@@ -81,6 +86,11 @@ def case(base, *, rig: bool, integral: float | None = None, compensation: Compen
         "max_abs_beta_rad": round(max(abs(r[3]) for r in rows), 4),
         "K_i": round(s.design.K_i, 4),
     }
+    if windows:  # the largest true error in each 1 s window starting at these times
+        out["max_true_error_by_window_rad"] = {
+            f"{lo:g}-{lo + 1:g} s": round(max(abs(r[2] - r[1]) for r in rows if lo <= r[0] <= lo + 1 + 1e-9), 4)
+            for lo in windows}
+    return out
 
 
 def main() -> None:
@@ -89,8 +99,10 @@ def main() -> None:
     base = load_config(PAPER_SIM)
     started = time.perf_counter()
     exact = CompensationConfig(deadband=0.65, coulomb=COULOMB_V)
+    every_second = tuple(1.5 + k for k in range(10))
     cases = {
-        "plain LQR, ideal plant": case(base, rig=False),
+        "plain LQR, ideal plant": case(base, rig=False, seconds=12.0, windows=every_second),
+        "plain LQR, ideal plant, 8192-count encoders": case(base, rig=False, counts=8192),
         "plain LQR": case(base, rig=True),
         "integral, weight 1": case(base, rig=True, integral=1.0),
         "integral, weight 10": case(base, rig=True, integral=10.0),
@@ -106,9 +118,13 @@ def main() -> None:
             deadband=0.70, coulomb=0.65)),
         "integral 10 + compensation": case(base, rig=True, integral=10.0, compensation=exact),
         "integral 1 + compensation": case(base, rig=True, integral=1.0, compensation=exact),
+        "compensation, 8192-count encoders": case(base, rig=True, compensation=exact, counts=8192),
     }
     ideal_beta = cases["plain LQR, ideal plant"]["max_abs_beta_rad"]
-    for c in cases.values():
+    for name, c in cases.items():
+        if "8192" in name:  # the goal is set for the 2048-count encoders
+            c["meets_goal"] = None
+            continue
         c["meets_goal"] = (c["fault"] is None and c["max_true_error_rad"] <= 0.01
                            and c["true_peak_to_peak_rad"] < 0.02 and c["max_abs_beta_rad"] <= ideal_beta)
     print(json.dumps({"benchmark": "friction_compensation", "window_after_step_s": WINDOW,

@@ -46,6 +46,10 @@ LONG = {
 }
 
 
+def goal_cell(met: object) -> str:
+    return "n/a" if met is None else "yes" if met else "no"
+
+
 def run(name: str, args: list[str]) -> None:
     started = time.time()
     git = _git()  # the tree the run starts from (docs may be edited while a long one runs)
@@ -219,9 +223,16 @@ def render() -> str:
         for name, c in r["cases"].items():
             lines.append(f"| {name} | {c['max_true_error_rad']} | {c['true_peak_to_peak_rad']} | "
                          f"{c['max_read_error_rad']} | {c['max_abs_beta_rad']} | {c['K_i']} | "
-                         f"{cell(c['fault'] or 'none')} | {'yes' if c['meets_goal'] else 'no'} |")
-        lines += ["", "Goal: max true error <= 0.01 rad, peak to peak < 0.02 rad, max |beta| no worse than the "
-                  "ideal plant's.", ""]
+                         f"{cell(c['fault'] or 'none')} | {goal_cell(c['meets_goal'])} |")
+        lines += ["", "Goal (2048-count encoders): max true error <= 0.01 rad, peak to peak < 0.02 rad, max |beta| "
+                  "no worse than the ideal plant's.", ""]
+        floor = r["cases"]["plain LQR, ideal plant"].get("max_true_error_by_window_rad")
+        if floor:
+            lines += ["The ideal plant itself (no friction, no deadband, the paper's controller), largest true arm "
+                      "error in each 1 s window after the step (rad): "
+                      + ", ".join(f"{w} {v}" for w, v in floor.items())
+                      + ". That is the 2048-count encoders' quantisation acting through the loop (the 8192-count "
+                      "rows above), and it is already at the goal's 0.01 rad.", ""]
     rec = load("swing_up")
     if rec:
         r = rec["result"]
