@@ -46,8 +46,53 @@ class VelocitySignOnly(Compensation):
         return u + math.copysign(self._deadband, u) if u else u
 
 
+class KalmanLqr:
+    """What was tried against the quantisation: a steady-state Kalman filter over all four states
+    (measurement noise the counts' q^2/12, process noise 0.05 V at the input) in place of the
+    reduced-order observer, which passes the quantised angles straight to the law. Same K, same
+    compensation, same saturation; a `Controller` for the loop."""
+
+    def __init__(self, design, limit: float, compensation: CompensationConfig | None,
+                 counts_per_rev: int = 2048, input_noise_v: float = 0.05) -> None:
+        import numpy as np
+        import scipy.linalg
+
+        self._np = np
+        self.ad, self.bd, self.k = design.Ad, design.Bd.ravel(), design.K.ravel()
+        c = np.eye(2, 4)
+        q = 2.0 * math.pi / counts_per_rev
+        w = np.outer(self.bd, self.bd) * input_noise_v ** 2 + np.eye(4) * 1e-12
+        v = np.eye(2) * q * q / 12.0
+        p = scipy.linalg.solve_discrete_are(self.ad.T, c.T, w, v)
+        self.gain = p @ c.T @ np.linalg.inv(c @ p @ c.T + v)   # the measurement update
+        self.c, self.x, self.limit = c, np.zeros(4), limit
+        self.compensate = Compensation(compensation) if compensation is not None else None
+        self.feedforward = self.u = 0.0
+        self.alpha_dot_hat = self.beta_dot_hat = 0.0
+        self.saturated = False
+
+    def reset(self, alpha: float, beta: float, alpha_dot: float = 0.0, beta_dot: float = 0.0) -> None:
+        self.x = self._np.array([alpha, beta, alpha_dot, beta_dot])
+
+    def step(self, alpha, beta, r, enabled=True, swinging_up=False, nominal=None) -> float:
+        self.x = self.x + self.gain @ (self._np.array([alpha, beta]) - self.c @ self.x)
+        self.alpha_dot_hat, self.beta_dot_hat = float(self.x[2]), float(self.x[3])
+        if not enabled or swinging_up:
+            self.u = self.feedforward = 0.0
+            return 0.0
+        u_law = -float(self.k @ (self.x - self._np.array([r, 0.0, 0.0, 0.0])))
+        raw = self.compensate(u_law, self.alpha_dot_hat) if self.compensate else u_law
+        self.u = max(-self.limit, min(self.limit, raw))
+        self.saturated, self.feedforward = self.u != raw, raw - u_law
+        return self.u
+
+    def applied(self, u: float) -> None:
+        u = u if math.isfinite(u) else self.u
+        self.x = self.ad @ self.x + self.bd * (u - self.feedforward)
+
+
 def case(base, *, rig: bool, integral: float | None = None, compensation: CompensationConfig | None = None,
-         naive: bool = False, seconds: float = 8.0, counts: int | None = None,
+         naive: bool = False, kalman: bool = False, seconds: float = 8.0, counts: int | None = None,
          windows: tuple[float, ...] = ()) -> dict:
     step = dataclasses.replace(base.reference.steps[0], at=0.0, amplitude=1.0)
     ctl = dataclasses.replace(base.controller, integral=IntegralConfig(integral) if integral else None,
@@ -67,6 +112,9 @@ def case(base, *, rig: bool, integral: float | None = None, compensation: Compen
             rows.append((loop.t, loop.r, truth[0], truth[1], loop.alpha))
 
     factory = None
+    if kalman:
+        def factory(design, limit):
+            return KalmanLqr(design, limit, compensation)
     if naive:
         def factory(design, limit):
             c = ObserverLqrController(design, limit, compensation=compensation)
@@ -119,6 +167,8 @@ def main() -> None:
         "integral 10 + compensation": case(base, rig=True, integral=10.0, compensation=exact),
         "integral 1 + compensation": case(base, rig=True, integral=1.0, compensation=exact),
         "compensation, 8192-count encoders": case(base, rig=True, compensation=exact, counts=8192),
+        "plain LQR, ideal plant, Kalman filter for the observer": case(base, rig=False, kalman=True),
+        "compensation, Kalman filter for the observer": case(base, rig=True, compensation=exact, kalman=True),
     }
     ideal_beta = cases["plain LQR, ideal plant"]["max_abs_beta_rad"]
     for name, c in cases.items():
