@@ -36,6 +36,7 @@ WINDOW = (6.5, 7.5)
 FRICTION = FrictionConfig(arm_coulomb=0.003)
 DEADBAND = AmplifierConfig(deadband=0.65)
 COULOMB_V = 0.003 * 8.4 / 0.042  # the friction torque in stall volts, Rm / Kt of Table 1: 0.6 V
+DISTURBANCE_POLE = -60.0  # 1/s: config/friction-sim.yaml's; the best of -5 to -120 in a sweep
 
 
 class VelocitySignOnly(Compensation):
@@ -92,8 +93,10 @@ class KalmanLqr:
 
 
 def case(base, *, rig: bool, integral: float | None = None, compensation: CompensationConfig | None = None,
-         naive: bool = False, kalman: bool = False, seconds: float = 8.0, counts: int | None = None,
-         windows: tuple[float, ...] = ()) -> dict:
+         naive: bool = False, kalman: bool = False, lead: float | None = None, seconds: float = 8.0,
+         counts: int | None = None, windows: tuple[float, ...] = ()) -> dict:
+    """One run; `lead` (periods) replaces the controller's prediction of the arm rate for the
+    friction's direction (0: the rate estimate itself, as before the prediction)."""
     step = dataclasses.replace(base.reference.steps[0], at=0.0, amplitude=1.0)
     ctl = dataclasses.replace(base.controller, integral=IntegralConfig(integral) if integral else None,
                               compensation=compensation)
@@ -115,10 +118,13 @@ def case(base, *, rig: bool, integral: float | None = None, compensation: Compen
     if kalman:
         def factory(design, limit):
             return KalmanLqr(design, limit, compensation)
-    if naive:
+    if naive or lead is not None:
         def factory(design, limit):
             c = ObserverLqrController(design, limit, compensation=compensation)
-            c._compensate = VelocitySignOnly(compensation)  # the benchmark may reach in; the daemon may not
+            if naive:
+                c._compensate = VelocitySignOnly(compensation)  # the benchmark may reach in; the daemon may not
+            if lead is not None:
+                c.switch_lead = lead * design.period_s
             return c
     s = build_session(config, VirtualClock(), engage_at_once=True, services=[Probe()], controller_factory=factory)
     s.run(seconds)
@@ -147,6 +153,7 @@ def main() -> None:
     base = load_config(PAPER_SIM)
     started = time.perf_counter()
     exact = CompensationConfig(deadband=0.65, coulomb=COULOMB_V)
+    with_observer = dataclasses.replace(exact, disturbance_pole=DISTURBANCE_POLE)
     every_second = tuple(1.5 + k for k in range(10))
     cases = {
         "plain LQR, ideal plant": case(base, rig=False, seconds=12.0, windows=every_second),
@@ -155,15 +162,34 @@ def main() -> None:
         "integral, weight 1": case(base, rig=True, integral=1.0),
         "integral, weight 10": case(base, rig=True, integral=10.0),
         "integral, weight 50": case(base, rig=True, integral=50.0),
-        "compensation, velocity sign only": case(base, rig=True, compensation=exact, naive=True),
+        # what came before the rate prediction and the disturbance observer (lead 0: the estimate's sign)
+        "compensation, velocity sign only, no lead": case(base, rig=True, compensation=exact, naive=True, lead=0.0),
+        "compensation, no lead": case(base, rig=True, compensation=exact, lead=0.0),
+        "compensation 8 % over (0.65 V, deadband 0.70 V), no lead": case(
+            base, rig=True, compensation=CompensationConfig(deadband=0.70, coulomb=0.65), lead=0.0),
         "compensation": case(base, rig=True, compensation=exact),
+        "compensation, lead 1 period": case(base, rig=True, compensation=exact, lead=1.0),
         "compensation, 75 % of the friction": case(base, rig=True, compensation=dataclasses.replace(
             exact, coulomb=0.75 * COULOMB_V)),
         "compensation, band 0.1 rad/s": case(base, rig=True, compensation=dataclasses.replace(exact, band=0.1)),
-        # the best of a small sweep (coulomb 0.55-0.65 V, deadband 0.6-0.7 V, band 0.005-0.04 rad/s):
-        # both feedforwards about 8 % above the rig's true values
-        "compensation 8 % over (0.65 V, deadband 0.70 V)": case(base, rig=True, compensation=CompensationConfig(
-            deadband=0.70, coulomb=0.65)),
+        # the friction observer: the observer also estimates an input disturbance, the law cancels it
+        "compensation + disturbance observer": case(base, rig=True, compensation=with_observer, seconds=12.0,
+                                                    windows=every_second),
+        "compensation + disturbance observer, pole -30": case(base, rig=True, compensation=dataclasses.replace(
+            with_observer, disturbance_pole=-30.0)),
+        "compensation + disturbance observer, pole -120": case(base, rig=True, compensation=dataclasses.replace(
+            with_observer, disturbance_pole=-120.0)),
+        "compensation + disturbance observer, no lead": case(base, rig=True, compensation=with_observer, lead=0.0),
+        "compensation + disturbance observer, 75 % of the friction": case(
+            base, rig=True, compensation=dataclasses.replace(with_observer, coulomb=0.75 * COULOMB_V)),
+        "compensation + disturbance observer, 110 % of the friction": case(
+            base, rig=True, compensation=dataclasses.replace(with_observer, coulomb=1.1 * COULOMB_V)),
+        "compensation + disturbance observer, deadband 0.55 V": case(
+            base, rig=True, compensation=dataclasses.replace(with_observer, deadband=0.55)),
+        "compensation + disturbance observer, deadband 0.75 V": case(
+            base, rig=True, compensation=dataclasses.replace(with_observer, deadband=0.75)),
+        "disturbance observer alone, deadband only": case(base, rig=True, compensation=dataclasses.replace(
+            with_observer, coulomb=0.0)),
         "integral 10 + compensation": case(base, rig=True, integral=10.0, compensation=exact),
         "integral 1 + compensation": case(base, rig=True, integral=1.0, compensation=exact),
         "compensation, 8192-count encoders": case(base, rig=True, compensation=exact, counts=8192),

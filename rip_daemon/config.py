@@ -75,6 +75,9 @@ class CompensationConfig:
     deadband: float = field(default=0.0, metadata={"non_negative": True})
     coulomb: float = field(default=0.0, metadata={"non_negative": True})
     band: float = field(default=0.02, metadata={"positive": True})  # rad/s: slower than this is at rest
+    # 1/s, negative: the observer also estimates a voltage disturbance at the plant input (what
+    # the feedforward leaves of the friction and the deadband) and the law cancels it
+    disturbance_pole: Optional[float] = None
 
 
 @dataclass(frozen=True)
@@ -333,6 +336,13 @@ def _controller(data: Any) -> ControllerConfig:
         for i, p in enumerate(cfg.observer.poles):
             if p >= 0:
                 raise ConfigError(f"controller.observer.poles[{i}]", f"must be negative (a stable pole), got {p:g}")
+    pole = cfg.compensation.disturbance_pole if cfg.compensation is not None else None
+    if pole is not None:
+        if not pole < 0:
+            raise ConfigError("controller.compensation.disturbance_pole", f"must be negative (a stable pole), got {pole:g}")
+        if cfg.observer.poles is None:
+            raise ConfigError("controller.compensation.disturbance_pole",
+                              "needs controller.observer.poles: the observer is designed anew with the disturbance")
     return cfg
 
 

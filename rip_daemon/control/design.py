@@ -12,6 +12,13 @@ x_b = eta + L_d y:
   exponential), L_d = L. Simple and close to the paper, but y is not really constant between
   samples, so its estimate lags a moving plant by about half a period.
 The LQR gain is the paper's continuous-time design, applied at the loop rate.
+
+With `controller.compensation.disturbance_pole` the observer also estimates d, a constant
+voltage added at the plant input (what is left of the friction and the deadband after the
+feedforward), from the plant augmented with d' = 0: x_b = (alpha_dot, beta_dot, d). It is
+designed on the sampled augmented plant directly, its error matrix Phi_bb - L_d Phi_ab given
+the poles exp(lambda T) of the two observer poles and the disturbance pole (Phi_ab is 2x3 here,
+so the "exact" construction above, which inverts it, does not apply).
 """
 
 from __future__ import annotations
@@ -54,6 +61,19 @@ class Design:
     K_source: str                      # "lqr" or "given"
     L_source: str                      # "poles" or "given"
     K_i: float = 0.0                   # u -= K_i * integral of (alpha - r); 0 without integral action
+    disturbance: "DisturbanceObserver | None" = None  # with controller.compensation.disturbance_pole
+
+
+@dataclass(frozen=True)
+class DisturbanceObserver:
+    """The reduced-order observer of (alpha_dot, beta_dot, d), d an input voltage disturbance:
+    eta+ = Phi eta + Gamma_y y + Gamma_u u, (alpha_dot, beta_dot, d) = eta + L_d y."""
+
+    L_d: np.ndarray       # 3x2
+    Phi: np.ndarray       # 3x3
+    Gamma_y: np.ndarray   # 3x2
+    Gamma_u: np.ndarray   # 3x1
+    poles: np.ndarray     # z-plane: eig(Phi)
 
 
 def lqr_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float) -> np.ndarray:
@@ -107,6 +127,28 @@ def discrete_observer(ad: np.ndarray, bd: np.ndarray, a_hat: np.ndarray, period:
     return l_d, phi, gamma_y, gamma_u
 
 
+def disturbance_observer(a: np.ndarray, b: np.ndarray, period: float, poles: tuple[float, float],
+                         disturbance_pole: float) -> DisturbanceObserver:
+    """The observer of (alpha_dot, beta_dot, d) for the plant with d at its input, its error
+    poles at exp(lambda T) for the two observer poles and the disturbance pole (1/s)."""
+    a_aug = np.zeros((5, 5))
+    a_aug[:4, :4] = a
+    a_aug[:4, 4:] = b
+    b_aug = np.vstack([b, [[0.0]]])
+    ad, bd = zoh(a_aug, b_aug, period)
+    p_aa, p_ab, p_ba, p_bb = ad[:2, :2], ad[:2, 2:], ad[2:, :2], ad[2:, 2:]
+    g_a, g_b = bd[:2], bd[2:]
+    z_poles = np.exp(np.array([*poles, disturbance_pole], dtype=float) * period)
+    try:
+        l_d = scipy.signal.place_poles(p_bb.T, p_ab.T, z_poles).gain_matrix.T
+    except ValueError as exc:
+        raise DesignError("controller.compensation.disturbance_pole",
+                          f"cannot place the observer poles {poles} with {disturbance_pole:g} ({exc})") from None
+    phi = p_bb - l_d @ p_ab
+    return DisturbanceObserver(L_d=l_d, Phi=phi, Gamma_y=phi @ l_d + p_ba - l_d @ p_aa, Gamma_u=g_b - l_d @ g_a,
+                               poles=np.linalg.eigvals(phi))
+
+
 def zoh(a: np.ndarray, b: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact discretisation of x' = a x + b w with w held over the period."""
     n, m = a.shape[0], b.shape[1]
@@ -120,9 +162,10 @@ def zoh(a: np.ndarray, b: np.ndarray, period: float) -> tuple[np.ndarray, np.nda
 def build_design(a: np.ndarray, b: np.ndarray, *, period_s: float,
                  q: np.ndarray | None = None, r: float | None = None, k: np.ndarray | None = None,
                  poles: tuple[float, float] | None = None, l_given: np.ndarray | None = None,
-                 discretisation: str = "exact", integral_weight: float | None = None) -> Design:
-    """Design K (and K_i with integral action) and L, discretise at `period_s`, and refuse a loop
-    that would not be stable."""
+                 discretisation: str = "exact", integral_weight: float | None = None,
+                 disturbance_pole: float | None = None) -> Design:
+    """Design K (and K_i with integral action) and L (and the disturbance observer), discretise at
+    `period_s`, and refuse a loop that would not be stable."""
     c = C_MATRIX
     ctrb = np.hstack([np.linalg.matrix_power(a, i) @ b for i in range(4)])
     obsv = np.vstack([c @ np.linalg.matrix_power(a, i) for i in range(4)])
@@ -164,7 +207,16 @@ def build_design(a: np.ndarray, b: np.ndarray, *, period_s: float,
         l_d, gamma_y, gamma_u = l, gam[:, :2], gam[:, 2:]
     else:
         raise DesignError("controller.observer.discretisation", f"unknown method {discretisation!r}")
-    z_poles = discrete_closed_loop_poles(ad, bd, k, l_d, phi, gamma_y, gamma_u, k_i, period_s)
+    disturbance = None
+    if disturbance_pole is not None:
+        if poles is None:
+            raise DesignError("controller.compensation.disturbance_pole",
+                              "needs controller.observer.poles (the observer is designed anew with the disturbance)")
+        disturbance = disturbance_observer(a, b, period_s, poles, disturbance_pole)
+        z_poles = discrete_closed_loop_poles(ad, bd, k, disturbance.L_d, disturbance.Phi, disturbance.Gamma_y,
+                                             disturbance.Gamma_u, k_i, period_s)
+    else:
+        z_poles = discrete_closed_loop_poles(ad, bd, k, l_d, phi, gamma_y, gamma_u, k_i, period_s)
     unstable = z_poles[np.abs(z_poles) >= 1.0]
     if unstable.size:
         what = "plant + observer + integral + feedback" if k_i else "plant + observer + feedback"
@@ -174,15 +226,19 @@ def build_design(a: np.ndarray, b: np.ndarray, *, period_s: float,
                   closed_loop_poles=np.linalg.eigvals(a - b @ k), controllable=controllable,
                   observable=observable, period_s=period_s, A_hat=a_hat, B_hat=b_hat, F_hat=f_hat,
                   Phi=phi, Gamma_y=gamma_y, Gamma_u=gamma_u, Ad=ad, Bd=bd,
-                  discrete_closed_loop_poles=z_poles, K_source=k_source, L_source=l_source, K_i=k_i)
+                  discrete_closed_loop_poles=z_poles, K_source=k_source, L_source=l_source, K_i=k_i,
+                  disturbance=disturbance)
 
 
 def discrete_closed_loop_poles(ad, bd, k, l, phi, gamma_y, gamma_u, k_i: float = 0.0,
                                period_s: float = 0.0) -> np.ndarray:
     """Poles of [x; eta] under u = -K [y; eta + L y], y = C x, without saturation; with integral
-    action also of z, z+ = z + T alpha, u -= K_i z (as the controller integrates it)."""
+    action also of z, z+ = z + T alpha, u -= K_i z (as the controller integrates it). With a
+    disturbance observer (eta of 3, L 3x2) u also subtracts the estimate d = eta_3 + L_3 y."""
     c = C_MATRIX
     k_a, k_b = k[:, :2], k[:, 2:]
+    if l.shape[0] == 3:
+        k_b = np.hstack([k_b, [[1.0]]])
     u_x = -(k_a + k_b @ l) @ c          # u = u_x x + u_eta eta (- K_i z)
     u_eta = -k_b
     top = np.hstack([ad + bd @ u_x, bd @ u_eta])
@@ -190,7 +246,7 @@ def discrete_closed_loop_poles(ad, bd, k, l, phi, gamma_y, gamma_u, k_i: float =
     loop = np.vstack([top, bottom])
     if k_i:
         u_z = np.array([[-k_i]])
-        integrator = np.hstack([period_s * c[:1], np.zeros((1, 2)), [[1.0]]])
+        integrator = np.hstack([period_s * c[:1], np.zeros((1, l.shape[0])), [[1.0]]])
         loop = np.vstack([np.hstack([loop, np.vstack([bd @ u_z, gamma_u @ u_z])]), integrator])
     return np.linalg.eigvals(loop)
 

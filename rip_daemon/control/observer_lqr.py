@@ -10,7 +10,11 @@ Optional (`controller.integral`, `controller.compensation`): u also subtracts K_
 integral of (alpha - r), which holds while the output saturates and restarts at 0 each time
 balancing engages (so engaging is bumpless); and a feedforward against the deadband and the
 arm's Coulomb friction is added before saturation, and taken off again before the observer
-integrates the applied voltage.
+integrates the applied voltage. The friction's direction is taken from the arm rate predicted
+half a period ahead by the model, so it turns when the arm is about to reverse, not a tick or
+two after the estimate has. With `compensation.disturbance_pole` the observer has a third
+state, d, the voltage disturbance at the plant input, and u subtracts its estimate (restarted
+at 0 on each engagement).
 
 No I/O, no clock, no allocation per tick beyond Python's float objects: the coefficients are
 unpacked into attributes once, which in CPython is several times cheaper than small numpy
@@ -29,6 +33,10 @@ from rip_daemon.control.design import Design
 from rip_daemon.control.reference import Setpoint
 
 
+SWITCH_LEAD_PERIODS = 0.5  # how far ahead the friction's direction is predicted (a sweep of 0.5-3 in
+#                            benchmarks/friction_compensation.py: more overshoots the reversal)
+
+
 class ObserverLqrController:
     """Discrete reduced-order observer feeding the LQR law, saturated at `voltage_limit`.
 
@@ -39,24 +47,40 @@ class ObserverLqrController:
                  compensation: CompensationConfig | None = None) -> None:
         k = design.K.ravel()
         self._k1, self._k2, self._k3, self._k4 = (float(v) for v in k)
-        (self._l11, self._l12), (self._l21, self._l22) = design.L_d.tolist()
-        (self._p11, self._p12), (self._p21, self._p22) = design.Phi.tolist()
-        (self._g11, self._g12), (self._g21, self._g22) = design.Gamma_y.tolist()
-        self._h1, self._h2 = (float(v) for v in design.Gamma_u.ravel())
+        dob = design.disturbance
+        l_d, phi, g_y, g_u = ((dob.L_d, dob.Phi, dob.Gamma_y, dob.Gamma_u) if dob is not None else
+                              (design.L_d, design.Phi, design.Gamma_y, design.Gamma_u))
+        (self._l11, self._l12), (self._l21, self._l22) = l_d[:2].tolist()
+        (self._p11, self._p12), (self._p21, self._p22) = phi[:2, :2].tolist()
+        (self._g11, self._g12), (self._g21, self._g22) = g_y[:2].tolist()
+        self._h1, self._h2 = (float(v) for v in g_u.ravel()[:2])
+        self._disturbance = dob is not None
+        if dob is not None:  # the third row and column: d, and how it couples to the rates
+            self._l31, self._l32 = (float(v) for v in l_d[2])
+            self._p13, self._p23 = float(phi[0, 2]), float(phi[1, 2])
+            self._p31, self._p32, self._p33 = (float(v) for v in phi[2])
+            self._g31, self._g32 = (float(v) for v in g_y[2])
+            self._h3 = float(g_u.ravel()[2])
         self._limit = float(voltage_limit)
         self._ki = float(design.K_i)
         self._dt = float(design.period_s)
+        # the arm row of the linear model, for the rate half a period ahead
+        self._a31, self._a32, self._a33, self._a34 = (float(v) for v in design.A[2])
+        self._b3 = float(design.B[2, 0])
+        self.switch_lead = SWITCH_LEAD_PERIODS * self._dt
         self._z = 0.0       # integral of (alpha - r) while balancing
         self._was_enabled = False
         self._compensate = Compensation(compensation) if compensation is not None else None
         self._feedforward = 0.0  # this tick's compensation, taken off before the observer
         self._eta1 = 0.0
         self._eta2 = 0.0
+        self._eta3 = 0.0
         self._alpha = 0.0   # this tick's reading, kept for `applied`
         self._beta = 0.0
         self._u = 0.0       # this tick's voltage as commanded
         self.alpha_dot_hat = 0.0
         self.beta_dot_hat = 0.0
+        self.disturbance_hat = 0.0  # V: the estimated input disturbance (0 without the observer of it)
         self.saturated = False
 
     @property
@@ -71,13 +95,16 @@ class ObserverLqrController:
 
     def reset(self, alpha: float, beta: float, alpha_dot: float = 0.0, beta_dot: float = 0.0) -> None:
         """Start the observer at the measurement y with these velocity estimates (default 0), and
-        the integral afresh (a catch after a fall is a new engagement)."""
+        the integral and the disturbance estimate afresh (a catch after a fall is a new engagement)."""
         self._z = 0.0
         self._was_enabled = False
         self._eta1 = alpha_dot - (self._l11 * alpha + self._l12 * beta)
         self._eta2 = beta_dot - (self._l21 * alpha + self._l22 * beta)
+        if self._disturbance:
+            self._eta3 = -(self._l31 * alpha + self._l32 * beta)
         self.alpha_dot_hat = alpha_dot
         self.beta_dot_hat = beta_dot
+        self.disturbance_hat = 0.0
         self.saturated = False
 
     def step(self, alpha: float, beta: float, r: float, enabled: bool = True,
@@ -95,6 +122,8 @@ class ObserverLqrController:
         if enabled:
             if not self._was_enabled:
                 self._z = 0.0
+                if self._disturbance:  # bumpless: the estimate starts at 0 with the engagement
+                    self._eta3 = -(self._l31 * alpha + self._l32 * beta)
             if nominal is None:
                 u_law = -(self._k1 * (alpha - r) + self._k2 * beta + self._k3 * ad_hat + self._k4 * bd_hat) \
                     - self._ki * self._z
@@ -102,7 +131,17 @@ class ObserverLqrController:
                 u_law = nominal.u - (self._k1 * (alpha - r) + self._k2 * (beta - nominal.beta)
                                      + self._k3 * (ad_hat - nominal.alpha_dot)
                                      + self._k4 * (bd_hat - nominal.beta_dot)) - self._ki * self._z
-            u_raw = self._compensate(u_law, ad_hat) if self._compensate is not None else u_law
+            if self._compensate is not None:
+                # the arm rate half a period on, with the law's voltage as the net input
+                ahead = ad_hat + self.switch_lead * (self._a31 * alpha + self._a32 * beta + self._a33 * ad_hat
+                                                     + self._a34 * bd_hat + self._b3 * u_law)
+                if self._disturbance:
+                    d_hat = self._eta3 + self._l31 * alpha + self._l32 * beta
+                    self.disturbance_hat = d_hat = max(-self._limit, min(self._limit, d_hat))
+                    u_law -= d_hat
+                u_raw = self._compensate(u_law, ahead)
+            else:
+                u_raw = u_law
             u = clamp_voltage(u_raw, self._limit)
             self.saturated = u != u_raw
             self._feedforward = u_raw - u_law
@@ -129,3 +168,9 @@ class ObserverLqrController:
         e1, e2, alpha, beta = self._eta1, self._eta2, self._alpha, self._beta
         self._eta1 = self._p11 * e1 + self._p12 * e2 + self._g11 * alpha + self._g12 * beta + self._h1 * u
         self._eta2 = self._p21 * e1 + self._p22 * e2 + self._g21 * alpha + self._g22 * beta + self._h2 * u
+        if self._disturbance:
+            e3 = self._eta3
+            self._eta1 += self._p13 * e3
+            self._eta2 += self._p23 * e3
+            self._eta3 = (self._p31 * e1 + self._p32 * e2 + self._p33 * e3 + self._g31 * alpha + self._g32 * beta
+                          + self._h3 * u)

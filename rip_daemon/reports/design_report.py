@@ -40,6 +40,13 @@ def design_dict(d: Design) -> dict[str, Any]:
             "closed_loop_poles": _poles(d.discrete_closed_loop_poles),
             "closed_loop_pole_max_abs": float(np.max(np.abs(d.discrete_closed_loop_poles))),
         },
+        # with controller.compensation.disturbance_pole: the observer of (alpha_dot, beta_dot, d)
+        "disturbance_observer": None if d.disturbance is None else {
+            "L_d": plain(d.disturbance.L_d), "Phi": plain(d.disturbance.Phi),
+            "Gamma_y": plain(d.disturbance.Gamma_y), "Gamma_u": plain(d.disturbance.Gamma_u.ravel()),
+            "poles_z": _poles(d.disturbance.poles),
+            "poles_continuous": _poles(np.log(d.disturbance.poles.astype(complex)) / d.period_s),
+        },
     }
 
 
@@ -68,6 +75,14 @@ def design_text(d: Design) -> str:
         f"  Gamma_u = {row(d.Gamma_u)}",
         f"sampled closed loop at {1.0 / d.period_s:g} Hz: max |z| = {np.max(np.abs(d.discrete_closed_loop_poles)):.4f} (stable)",
     ]
+    if d.disturbance is not None:
+        dob = d.disturbance
+        continuous = np.log(dob.poles.astype(complex)) / d.period_s
+        lines[-1:-1] = [
+            "disturbance observer (controller.compensation.disturbance_pole): (alpha_dot, beta_dot, d) = eta + L_d y,",
+            f"  d the voltage disturbance at the plant input, poles {poles(continuous)} (1/s); the law subtracts d",
+            f"  L_d = {row(dob.L_d[0])}, {row(dob.L_d[1])}, {row(dob.L_d[2])}",
+        ]
     return "\n".join(lines)
 
 
@@ -107,7 +122,7 @@ def law_dict(config: Config) -> dict[str, Any]:
     comp, swing = config.controller.compensation, config.controller.swing_up
     out: dict[str, Any] = {
         "compensation": None if comp is None else {"deadband": comp.deadband, "coulomb": comp.coulomb,
-                                                   "band": comp.band},
+                                                   "band": comp.band, "disturbance_pole": comp.disturbance_pole},
         "swing_up": None,
     }
     if swing is not None:

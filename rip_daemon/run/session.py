@@ -54,7 +54,8 @@ def design_from_config(config: Config) -> Design:
             r=ctl.lqr.R if ctl.lqr is not None else None,
             k=ctl.K, poles=ctl.observer.poles, l_given=ctl.observer.L,
             discretisation=ctl.observer.discretisation,
-            integral_weight=ctl.integral.weight if ctl.integral is not None else None)
+            integral_weight=ctl.integral.weight if ctl.integral is not None else None,
+            disturbance_pole=ctl.compensation.disturbance_pole if ctl.compensation is not None else None)
     except DesignError:
         raise
     except (np.linalg.LinAlgError, ValueError, ZeroDivisionError, OverflowError) as exc:

@@ -1,0 +1,118 @@
+"""`controller.compensation.disturbance_pole`: the observer also estimates a voltage disturbance
+at the plant input and the law cancels it; and the friction's direction taken from the arm rate
+predicted half a period ahead. Plant-side figures are the sim's true state."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from hal.sim.config import AmplifierConfig, FrictionConfig
+from rip_daemon.config import CompensationConfig, load_config
+from rip_daemon.control.design import zoh
+from rip_daemon.control.observer_lqr import ObserverLqrController
+from rip_daemon.run.session import design_from_config
+from rip_daemon.run.simulate import run_simulation
+from tests.conftest import REPO, with_sim
+from tests.test_integral_compensation import RIG, settle, with_controller
+
+EXACT = CompensationConfig(deadband=0.65, coulomb=0.6)
+WITH_OBSERVER = dataclasses.replace(EXACT, disturbance_pole=-60.0)
+
+
+def test_the_observer_places_three_poles_and_finds_a_constant_input_disturbance(paper_config):
+    d = design_from_config(with_controller(paper_config, compensation=WITH_OBSERVER))
+    dob, period = d.disturbance, d.period_s
+    expected = np.sort(np.exp(np.array([-22.0, -24.0, -60.0]) * period))
+    assert np.allclose(np.sort(np.linalg.eigvals(dob.Phi).real), expected, rtol=1e-9)
+    # the sampled linear plant (ZOH of A, B, built here), 0.4 V added at its input, kept upright
+    # by the LQR on its true state plus random voltages the observer is told of
+    ad, bd = zoh(d.A, d.B, period)
+    k = d.K.ravel()
+    x, eta = np.array([0.01, -0.02, 0.0, 0.0]), np.zeros(3)
+    rng = np.random.default_rng(3)
+    for _ in range(400):
+        y = x[:2]
+        estimate, truth = eta + dob.L_d @ y, x  # (alpha_dot, beta_dot, d) at this reading
+        u = -float(k @ x) + rng.uniform(-1.0, 1.0)
+        eta = dob.Phi @ eta + dob.Gamma_y @ y + dob.Gamma_u.ravel() * u
+        x = ad @ x + bd.ravel() * (u + 0.4)
+    assert estimate[2] == pytest.approx(0.4, abs=1e-9)
+    assert estimate[:2] == pytest.approx(truth[2:], abs=1e-9)
+
+
+def test_the_sampled_loop_check_covers_the_third_observer_state(paper_config):
+    d = design_from_config(with_controller(paper_config, compensation=WITH_OBSERVER))
+    assert d.discrete_closed_loop_poles.size == 7 and np.max(np.abs(d.discrete_closed_loop_poles)) < 1.0
+
+
+def test_a_constant_input_offset_is_cancelled(paper_config):
+    """An amplifier offset is a constant input disturbance: the LQR alone leaves the arm off by
+    about offset / |k1| (test_integral_compensation); with the disturbance observer it holds."""
+    offset = with_sim(paper_config, amplifier=AmplifierConfig(offset=0.3))
+    k1 = abs(design_from_config(paper_config).K.ravel()[0])
+    observed = with_controller(offset, compensation=CompensationConfig(disturbance_pole=-60.0))
+    assert settle(observed, 12.0) < 0.2 * 0.3 / k1
+
+
+def test_on_the_frictional_rig_it_holds_and_forgives_a_wrong_feedforward(paper_config):
+    rig = with_sim(paper_config, **RIG)
+    assert settle(with_controller(rig, compensation=WITH_OBSERVER)) < 0.015
+    # with only 75 % of the friction fed forward the feedforward alone hunts by about 0.09 rad
+    short = dataclasses.replace(EXACT, coulomb=0.45)
+    without = settle(with_controller(rig, compensation=short))
+    with_it = settle(with_controller(rig, compensation=dataclasses.replace(short, disturbance_pole=-60.0)))
+    assert with_it < 0.4 * without
+
+
+def test_the_estimate_starts_at_zero_on_each_engagement(paper_config):
+    d = design_from_config(with_controller(paper_config, compensation=WITH_OBSERVER))
+    plain = design_from_config(with_controller(paper_config, compensation=EXACT))
+    observed, feedforward_only = ObserverLqrController(d, 10.0, WITH_OBSERVER), ObserverLqrController(plain, 10.0, EXACT)
+    for c in (observed, feedforward_only):
+        c.reset(0.01, 0.02)
+    # the first engaged tick: the same law, the estimate 0, so the same voltage
+    assert observed.step(0.01, 0.02, 0.0) == feedforward_only.step(0.01, 0.02, 0.0)
+    assert observed.disturbance_hat == 0.0
+    # disengaged, the observer runs on (here against a pushed arm); re-engaging starts it at 0 again
+    for _ in range(50):
+        observed.step(0.01, 0.02, 0.0, enabled=False)
+        observed.applied(0.0)
+    observed.step(0.01, 0.02, 0.0)
+    assert observed.disturbance_hat == 0.0
+
+
+def test_the_friction_direction_turns_before_the_rate_estimate_does(paper_config):
+    """An arm still moving at +0.05 rad/s under a law braking it hard will have reversed within
+    half a period: the friction feedforward already points the new way."""
+    d = design_from_config(with_controller(paper_config, compensation=EXACT))
+    c = ObserverLqrController(d, 10.0, EXACT)
+    c.reset(0.0, 0.0, alpha_dot=0.05)
+    u = c.step(0.0, 0.0, r=0.6)    # the law: about -2.2 V, the arm's rate 0.05 - 0.1 half a period on
+    assert c.alpha_dot_hat == pytest.approx(0.05) and u < -2.0
+    assert c.feedforward == pytest.approx(-(0.6 + 0.65))
+    c.switch_lead = 0.0            # from the estimate itself, the friction would still be taken as +
+    c.reset(0.0, 0.0, alpha_dot=0.05)
+    c.step(0.0, 0.0, r=0.6)
+    assert c.feedforward == pytest.approx(0.6 - 0.65)
+
+
+def test_bad_disturbance_poles_are_named():
+    from tests.test_config_errors import base, config_error
+
+    bad = base()
+    bad["controller"]["compensation"] = {"disturbance_pole": 5}
+    config_error(bad, "controller.compensation.disturbance_pole", "negative")
+    given_l = base()
+    given_l["controller"]["observer"] = {"L": [[17.7, 1.8], [6.2, 16.4]]}
+    given_l["controller"]["compensation"] = {"disturbance_pole": -60}
+    config_error(given_l, "controller.compensation.disturbance_pole", "observer.poles")
+
+
+def test_the_shipped_friction_config_holds_both_steps():
+    result = run_simulation(load_config(REPO / "config" / "friction-sim.yaml"), duration=20.0)
+    assert result["fault"] is None and not result["fell"]
+    assert [s["reached"] for s in result["steps"]] == [True, True]
+    assert max(s["final_abs_error"] for s in result["steps"]) < 0.02
