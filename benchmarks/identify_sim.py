@@ -6,7 +6,8 @@ in `driver.sim` only. `identify`'s own functions run the experiments through the
 fit from the config's `plant:` (Table 1) as the guess; only the scoring below reads the truth.
 Scores: [A B] relative Frobenius error, Coulomb and deadband errors, and the design from the
 identified plant on the true rig against the design from the true plant (balanced, and the
-Table 2 integral of x1^2). Prints JSON.
+Table 2 integral of x1^2), and how many of the reported 95 % intervals hold the true value. Prints
+JSON.
 
     python benchmarks/identify_sim.py [--trials 3]
 """
@@ -81,12 +82,15 @@ def trial(base, seed: int) -> dict:
     ideal = rig_config(base, truth, with_effects=False)
     on_plant = {"identified": table2_x1(base, result.plant, ideal), "true": table2_x1(base, truth, ideal)}
     ratio = lambda d: d["identified"]["x1_sq"] / d["true"]["x1_sq"]  # noqa: E731
+    true_values = {**{n: getattr(truth, n) for n in CHANGED}, "arm_coulomb": COULOMB, "deadband": DEADBAND}
+    covered = {n: bool(result.confidence[n][0] <= v <= result.confidence[n][1]) for n, v in true_values.items()}
     return {
         "seed": seed, "truth_vs_table1": {n: getattr(truth, n) / getattr(base.plant, n) - 1 for n in CHANGED},
         "identified_vs_truth": {n: getattr(result.plant, n) / getattr(truth, n) - 1 for n in CHANGED},
         "ab_relative_error": ab_err, "coulomb": result.arm_coulomb, "coulomb_relative_error": result.arm_coulomb / COULOMB - 1,
         "deadband": result.deadband, "deadband_error_v": result.deadband - DEADBAND,
         "residual_rms": result.residual_rms, "evaluations": result.evaluations, "wall_s": round(wall, 1),
+        "interval_holds_truth": covered,
         "table2_on_true_rig": on_rig, "x1_ratio_on_true_rig": ratio(on_rig),
         "table2_on_true_plant_without_friction": on_plant, "x1_ratio_on_true_plant": ratio(on_plant),
         "meets_goal": (ab_err <= 0.03 and abs(result.arm_coulomb / COULOMB - 1) <= 0.15
@@ -101,8 +105,10 @@ def main() -> None:
     args = ap.parse_args()
     base = load_config(REPO / "config" / "paper-sim.yaml")
     trials = [trial(base, seed) for seed in range(1, args.trials + 1)]
+    held = [v for t in trials for v in t["interval_holds_truth"].values()]
     print(json.dumps({"benchmark": "identify_sim", "coulomb_true": COULOMB, "deadband_true": DEADBAND,
-                      "trials": trials, "all_meet_goal": all(t["meets_goal"] for t in trials)}, indent=2))
+                      "trials": trials, "all_meet_goal": all(t["meets_goal"] for t in trials),
+                      "intervals_holding_the_truth": {"held": sum(held), "of": len(held)}}, indent=2))
 
 
 if __name__ == "__main__":

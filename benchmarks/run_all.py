@@ -202,6 +202,10 @@ def render() -> str:
                          f"{'yes' if t['table2_on_true_rig']['identified']['balanced'] else 'no'} | "
                          f"{t['x1_ratio_on_true_rig']:.3f} | {'yes' if t['meets_goal'] else 'no'} |")
         lines += ["", "Goal: [A B] within 3 %, Coulomb within 15 %, deadband within 0.1 V, balances, x1^2 within 10 %.", ""]
+        held = r.get("intervals_holding_the_truth")
+        if held:
+            lines += [f"The reported 95 % intervals (segments as clusters) hold the true value in {held['held']} of "
+                      f"{held['of']} parameter-trials ({100 * held['held'] / held['of']:.0f} %).", ""]
     rec = load("robustness_speed")
     if rec:
         r = rec["result"]

@@ -16,6 +16,7 @@ from hal import DriverContext, create_driver
 from hal.sim.config import AmplifierConfig, FrictionConfig
 from rip_daemon.identify.experiment import ExperimentStopped, Plan, run_experiments
 from rip_daemon.identify.fit import fit
+from rip_daemon.identify.model import FITTED
 from rip_daemon.run.clock import VirtualClock
 from rip_daemon.run.session import with_sim_driver
 from tests.conftest import PAPER_SIM
@@ -59,6 +60,18 @@ def test_the_fit_recovers_what_the_design_needs(identified):
     assert abs(result.deadband - 0.5) < 0.1
     assert result.plant.pendulum_mass == config.plant.pendulum_mass  # given, not fitted
     assert result.residual_rms["held_out"] < 0.005 and result.segments[1] >= 1
+
+
+def test_the_intervals_hold_the_estimate_and_mostly_the_truth(identified):
+    """Segment-clustered intervals: the textbook ones (every residual independent) held the truth
+    for none of these 8 parameters."""
+    _, truth, _, result = identified
+    estimates = {**{n: getattr(result.plant, n) for n in FITTED}, "arm_coulomb": result.arm_coulomb,
+                 "deadband": result.deadband}
+    true_values = {**{n: getattr(truth, n) for n in FITTED}, "arm_coulomb": 0.003, "deadband": 0.5}
+    for name, (low, high) in result.confidence.items():
+        assert low <= estimates[name] <= high and high < 10 * max(estimates[name], 1e-3)
+    assert sum(low <= true_values[n] <= high for n, (low, high) in result.confidence.items()) >= 3
 
 
 def test_the_experiments_stay_within_their_bounds(identified):

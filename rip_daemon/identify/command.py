@@ -154,7 +154,7 @@ def plant_yaml(out: dict[str, Any]) -> str:
 
 
 def text(out: dict[str, Any]) -> str:
-    lines = ["identified (local 95 % intervals from the Jacobian: optimistic, see docs/identification.md):"]
+    lines = ["identified (95 % intervals, segments as clusters: still optimistic, see docs/identification.md):"]
     for name, value in out["plant"].items():
         if name in out["confidence"]:
             lo, hi = out["confidence"][name]

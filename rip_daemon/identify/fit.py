@@ -9,7 +9,8 @@ and its error, amplified along 1.5 s of replay, used to bias the plant (a 3.2 % 
 one benchmark rig, 1.4 % with the rates fitted). The last quarter of the segments is held out:
 the fit never sees it, it is replayed from the first-guess rates, and its residual is the honest
 figure. Confidence intervals come from the Jacobian at the optimum, the starting rates counted
-as free (residuals treated as independent, which encoder quantisation makes optimistic).
+as free, with the segments as independent clusters (a sandwich estimate: a segment's residuals
+are correlated in time); benchmarks/identify_sim.py counts how often they hold the truth.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 import scipy.optimize
 import scipy.signal
 import scipy.sparse
+import scipy.stats
 
 from furuta import FurutaParameters
 from rip_daemon.identify.model import EXTRA, FITTED, NAMES, parameters_from, simulate_segment, theta_from
@@ -129,25 +131,44 @@ def fit(recordings: Sequence[Sequence[Sequence[float]]], given: FurutaParameters
     plant, coulomb, deadband = parameters_from(res.x[:_GLOBAL], given)
     coulomb = coulomb if coulomb > 1e-7 else 0.0      # below what any rig has: report none
     deadband = deadband if deadband > 1e-4 else 0.0
-    dof = max(1, res.fun.size - res.x.size)
-    s2 = 2.0 * res.cost / dof
-    jac = res.jac.toarray() if scipy.sparse.issparse(res.jac) else np.asarray(res.jac)
-    try:
-        cov = s2 * np.linalg.inv(jac.T @ jac)
-        sigma = np.sqrt(np.clip(np.diag(cov), 0.0, None))[:_GLOBAL]
-    except np.linalg.LinAlgError:
-        sigma = np.full(_GLOBAL, np.inf)
+    sigma, quantile = _segment_robust_sigma(res, segments)
     confidence: dict[str, tuple[float, float]] = {}
     for i, name in enumerate(NAMES):
         if name in EXTRA:
-            confidence[name] = (float(max(res.x[i] - 1.96 * sigma[i], 0.0)), float(res.x[i] + 1.96 * sigma[i]))
+            confidence[name] = (float(max(res.x[i] - quantile * sigma[i], 0.0)), float(res.x[i] + quantile * sigma[i]))
         else:
-            confidence[name] = (float(math.exp(res.x[i] - 1.96 * sigma[i])), float(math.exp(res.x[i] + 1.96 * sigma[i])))
+            confidence[name] = (float(math.exp(res.x[i] - quantile * sigma[i])),
+                                float(math.exp(res.x[i] + quantile * sigma[i])))
     rms_fit = float(np.sqrt(np.mean(res.fun ** 2)))
     rms_held = float(np.sqrt(np.mean(_residuals(res.x[:_GLOBAL], held, given, period_s) ** 2))) if held else math.nan
     return FitResult(plant=plant, arm_coulomb=coulomb, deadband=deadband, confidence=confidence,
                      residual_rms={"fit": rms_fit, "held_out": rms_held}, segments=(len(segments), len(held)),
                      evaluations=int(res.nfev))
+
+
+def _segment_robust_sigma(res: Any, segments: Sequence[Segment]) -> tuple[np.ndarray, float]:
+    """Standard errors of the plant's part of the fit, and the two-sided 95 % quantile to use.
+
+    A replayed segment's residuals are strongly correlated in time, so the textbook s^2 (J'J)^-1
+    is far too narrow (on the benchmark rigs it missed the truth most of the time). The segments
+    are taken as independent clusters instead: the sandwich (J'J)^-1 (sum_g J_g' r_g r_g' J_g)
+    (J'J)^-1, scaled by G / (G - 1), with Student's t on G - 1 degrees of freedom."""
+    jac = res.jac.toarray() if scipy.sparse.issparse(res.jac) else np.asarray(res.jac)
+    clusters = len(segments)
+    try:
+        bread = np.linalg.inv(jac.T @ jac)
+    except np.linalg.LinAlgError:
+        return np.full(_GLOBAL, np.inf), math.inf
+    meat = np.zeros_like(bread)
+    row = 0
+    for seg in segments:
+        rows = slice(row, row + 2 * len(seg.volts))
+        score = jac[rows].T @ res.fun[rows]
+        meat += np.outer(score, score)
+        row = rows.stop
+    cov = bread @ meat @ bread * clusters / max(clusters - 1, 1)
+    sigma = np.sqrt(np.clip(np.diag(cov), 0.0, None))[:_GLOBAL]
+    return sigma, float(scipy.stats.t.ppf(0.975, max(clusters - 1, 1)))
 
 
 def describe(result: FitResult) -> dict[str, Any]:
