@@ -147,6 +147,35 @@ def case(base, *, rig: bool, integral: float | None = None, compensation: Compen
     return out
 
 
+def beta_by_step(base, *, rig: bool, compensation: CompensationConfig | None = None,
+                 lead: float | None = None) -> list[float]:
+    """The largest |beta| in the 3 s after each of four 1 rad steps (up at 0 s, down at 10, up at
+    20, down at 30): the first starts from rest, the others from wherever the hunting left the
+    arm, so one transient peak is not the whole story."""
+    steps = tuple(dataclasses.replace(base.reference.steps[0], at=10.0 * k, amplitude=(-1.0) ** k) for k in range(4))
+    config = dataclasses.replace(base, controller=dataclasses.replace(base.controller, compensation=compensation),
+                                 reference=dataclasses.replace(base.reference, steps=steps))
+    config = with_sim_driver(config)
+    changes: dict = {"friction": FRICTION, "amplifier": DEADBAND} if rig else {}
+    sim = dataclasses.replace(config.driver.settings, **changes)
+    config = dataclasses.replace(config, driver=dataclasses.replace(config.driver, sections={"sim": sim}))
+    rows: list[tuple[float, float]] = []
+
+    class Probe:
+        def poll(self, loop) -> None:
+            rows.append((loop.t, loop.driver.ground_truth()[1]))
+
+    def factory(design, limit):
+        c = ObserverLqrController(design, limit, compensation=compensation)
+        if lead is not None:
+            c.switch_lead = lead * design.period_s
+        return c
+
+    s = build_session(config, VirtualClock(), engage_at_once=True, services=[Probe()], controller_factory=factory)
+    s.run(40.0)
+    return [round(max(abs(b) for t, b in rows if at <= t <= at + 3.0), 4) for at in (0.0, 10.0, 20.0, 30.0)]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.parse_args()
@@ -180,6 +209,12 @@ def main() -> None:
         "compensation + disturbance observer, pole -120": case(base, rig=True, compensation=dataclasses.replace(
             with_observer, disturbance_pole=-120.0)),
         "compensation + disturbance observer, no lead": case(base, rig=True, compensation=with_observer, lead=0.0),
+        "compensation + disturbance observer, lead 1 period": case(base, rig=True, compensation=with_observer,
+                                                                   lead=1.0),
+        "compensation + disturbance observer, lead 2 periods": case(base, rig=True, compensation=with_observer,
+                                                                    lead=2.0),
+        "compensation + disturbance observer, lead 3 periods": case(base, rig=True, compensation=with_observer,
+                                                                    lead=3.0),
         "compensation + disturbance observer, 75 % of the friction": case(
             base, rig=True, compensation=dataclasses.replace(with_observer, coulomb=0.75 * COULOMB_V)),
         "compensation + disturbance observer, 110 % of the friction": case(
@@ -203,7 +238,18 @@ def main() -> None:
             continue
         c["meets_goal"] = (c["fault"] is None and c["max_true_error_rad"] <= 0.01
                            and c["true_peak_to_peak_rad"] < 0.02 and c["max_abs_beta_rad"] <= ideal_beta)
+    by_step = {
+        "plain LQR, ideal plant": beta_by_step(base, rig=False),
+        "compensation, no lead": beta_by_step(base, rig=True, compensation=exact, lead=0.0),
+        "compensation": beta_by_step(base, rig=True, compensation=exact),
+        "compensation + disturbance observer, no lead": beta_by_step(base, rig=True, compensation=with_observer,
+                                                                     lead=0.0),
+        "compensation + disturbance observer": beta_by_step(base, rig=True, compensation=with_observer),
+        "compensation + disturbance observer, lead 1 period": beta_by_step(base, rig=True,
+                                                                           compensation=with_observer, lead=1.0),
+    }
     print(json.dumps({"benchmark": "friction_compensation", "window_after_step_s": WINDOW,
+                      "max_abs_beta_by_step_rad": by_step,
                       "rig": {"arm_coulomb_nm": FRICTION.arm_coulomb, "deadband_v": DEADBAND.deadband},
                       "compensation_coulomb_v": COULOMB_V, "cases": cases,
                       "wall_s": round(time.perf_counter() - started, 1)}, indent=2))

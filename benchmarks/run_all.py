@@ -237,6 +237,13 @@ def render() -> str:
                       + ", ".join(f"{w} {v}" for w, v in floor.items())
                       + ". That is the 2048-count encoders' quantisation acting through the loop (the 8192-count "
                       "rows above), and it is already at the goal's 0.01 rad.", ""]
+        by_step = r.get("max_abs_beta_by_step_rad")
+        if by_step:
+            lines += ["Largest |beta| (rad) in the 3 s after each of four 1 rad steps (up at 0 s, down at 10, up at 20, "
+                      "down at 30; the later ones start from wherever the hunting left the arm):", "",
+                      "| case | step 1 | step 2 | step 3 | step 4 |", "|---|---|---|---|---|"]
+            lines += [f"| {name} | " + " | ".join(str(b) for b in betas) + " |" for name, betas in by_step.items()]
+            lines.append("")
     rec = load("swing_up")
     if rec:
         r = rec["result"]

@@ -1,6 +1,6 @@
-# Holding the setpoint on a frictional arm behind an amplifier deadband (issue 10, section 2):
-# the simulated rig has 0.003 N m of arm Coulomb friction and a 0.65 V deadband, which leave the
-# paper's plain LQR in a limit cycle of about 1.5 rad peak to peak after a 1 rad step. The
+# Holding the setpoint on a frictional arm behind an amplifier deadband: the simulated rig has
+# 0.003 N m of arm Coulomb friction and a 0.65 V deadband, which leave the paper's plain LQR in
+# a limit cycle of about 1.5 rad peak to peak after a 1 rad step. The
 # controller feeds forward the deadband and the friction (in the direction the arm will move
 # half a period on) and its observer also estimates the voltage disturbance that is left, which
 # the law cancels. benchmarks/friction_compensation.py measures this config's controller against

@@ -343,6 +343,10 @@ def _controller(data: Any) -> ControllerConfig:
         if cfg.observer.poles is None:
             raise ConfigError("controller.compensation.disturbance_pole",
                               "needs controller.observer.poles: the observer is designed anew with the disturbance")
+        if cfg.observer.discretisation != "exact":
+            raise ConfigError("controller.compensation.disturbance_pole",
+                              "works with controller.observer.discretisation: exact only (the observer with the "
+                              "disturbance is designed on the sampled plant)")
     return cfg
 
 

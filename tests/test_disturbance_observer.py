@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 from hal.sim.config import AmplifierConfig, FrictionConfig
-from rip_daemon.config import CompensationConfig, load_config
+from rip_daemon.config import CompensationConfig, IntegralConfig, load_config
 from rip_daemon.control.design import zoh
 from rip_daemon.control.observer_lqr import ObserverLqrController
+from rip_daemon.robustness.margins import closed_loop_matrix
 from rip_daemon.run.session import design_from_config
 from rip_daemon.run.simulate import run_simulation
 from tests.conftest import REPO, with_sim
@@ -44,8 +45,23 @@ def test_the_observer_places_three_poles_and_finds_a_constant_input_disturbance(
 
 
 def test_the_sampled_loop_check_covers_the_third_observer_state(paper_config):
+    """By separation the loop's poles are the sampled state feedback's and the observer's: the
+    check must find exactly those (it would not if it forgot that the law subtracts d)."""
     d = design_from_config(with_controller(paper_config, compensation=WITH_OBSERVER))
-    assert d.discrete_closed_loop_poles.size == 7 and np.max(np.abs(d.discrete_closed_loop_poles)) < 1.0
+    ad, bd = zoh(d.A, d.B, d.period_s)
+    expected = np.concatenate([np.linalg.eigvals(ad - bd @ d.K), np.exp(np.array([-22.0, -24.0, -60.0]) * d.period_s)])
+    assert d.discrete_closed_loop_poles.size == 7
+    assert np.allclose(np.sort_complex(d.discrete_closed_loop_poles), np.sort_complex(expected), atol=1e-9)
+
+
+@pytest.mark.parametrize("integral", [None, IntegralConfig(10.0)])
+def test_the_margins_are_taken_on_the_loop_that_runs(paper_config, integral):
+    """robustness's sampled loop (rip_daemon/robustness/margins.py) at unit gain is the loop the
+    design checked, with the disturbance observer in it."""
+    d = design_from_config(with_controller(paper_config, compensation=WITH_OBSERVER, integral=integral))
+    loop = closed_loop_matrix(d, 1.0)
+    assert np.allclose(np.sort_complex(np.linalg.eigvals(loop)), np.sort_complex(d.discrete_closed_loop_poles),
+                       atol=1e-9)
 
 
 def test_a_constant_input_offset_is_cancelled(paper_config):
@@ -109,6 +125,18 @@ def test_bad_disturbance_poles_are_named():
     given_l["controller"]["observer"] = {"L": [[17.7, 1.8], [6.2, 16.4]]}
     given_l["controller"]["compensation"] = {"disturbance_pole": -60}
     config_error(given_l, "controller.compensation.disturbance_pole", "observer.poles")
+    held = base()
+    held["controller"]["observer"]["discretisation"] = "zoh"
+    held["controller"]["compensation"] = {"disturbance_pole": -60}
+    config_error(held, "controller.compensation.disturbance_pole", "exact")
+
+
+def test_a_pole_faster_than_the_loop_is_refused(paper_config):
+    from rip_daemon.control.design import DesignError
+
+    too_fast = with_controller(paper_config, compensation=CompensationConfig(disturbance_pole=-1e6))
+    with pytest.raises(DesignError, match="faster than a 200 Hz loop"):
+        design_from_config(too_fast)
 
 
 def test_the_shipped_friction_config_holds_both_steps():

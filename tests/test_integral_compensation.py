@@ -176,3 +176,16 @@ def test_design_shows_the_integral_gain_and_the_compensation(tmp_path):
     assert out["K_i"] != 0.0 and out["compensation"] == {"deadband": 0.65, "coulomb": 0.6, "band": 0.02,
                                                          "disturbance_pole": None}
     assert out["disturbance_observer"] is None
+
+
+def test_integral_action_survives_the_paper_schedule_once_the_moves_are_shaped(paper_config):
+    """Weight 10 winds up through the raw 5 pi/6 step and falls; shaped (min_jerk), it does not."""
+    from rip_daemon.config import ShapingConfig
+    from rip_daemon.run.simulate import run_simulation
+
+    integral = with_controller(paper_config, integral=IntegralConfig(10.0))
+    assert run_simulation(integral, duration=40.0)["fell"]
+    shaped = dataclasses.replace(integral, reference=dataclasses.replace(
+        integral.reference, shaping=ShapingConfig(kind="min_jerk")))
+    result = run_simulation(shaped, duration=40.0)
+    assert not result["fell"] and result["fault"] is None

@@ -1,10 +1,12 @@
 """Feedforward against the amplifier deadband and the arm's Coulomb friction (config
 `controller.compensation`), so the feedback law sees the plant it was designed for.
 
-- Coulomb friction: add `coulomb` volts in the direction the arm moves; when it is at rest
-  (|estimated rate| < `band`) in the direction the law pushes it, so it breaks away as soon as
-  the law asks for a move instead of waiting for the error to grow through the friction (a
-  sign(velocity) rule alone leaves a stuck arm uncompensated; docs/design.md compares both).
+- Coulomb friction: add `coulomb` volts in the direction the arm moves (the caller passes the
+  rate it expects over the coming period: ObserverLqrController's estimate carried half a
+  period ahead); when it is at rest (|rate| < `band`) in the direction the law pushes it, so it
+  breaks away as soon as the law asks for a move instead of waiting for the error to grow
+  through the friction (a sign(velocity) rule alone leaves a stuck arm uncompensated;
+  docs/design.md compares both).
 - Deadband: add `deadband` volts in the direction of the total, the exact inverse of an
   amplifier that shrinks its input by the deadband.
 The observer is then fed the applied voltage minus this feedforward: what is left is what the

@@ -64,6 +64,9 @@ class Design:
     disturbance: "DisturbanceObserver | None" = None  # with controller.compensation.disturbance_pole
 
 
+_FASTEST_POLE_T = 5.0  # |pole| T beyond this is z < 0.007: an estimate that only follows the noise
+
+
 @dataclass(frozen=True)
 class DisturbanceObserver:
     """The reduced-order observer of (alpha_dot, beta_dot, d), d an input voltage disturbance:
@@ -131,6 +134,10 @@ def disturbance_observer(a: np.ndarray, b: np.ndarray, period: float, poles: tup
                          disturbance_pole: float) -> DisturbanceObserver:
     """The observer of (alpha_dot, beta_dot, d) for the plant with d at its input, its error
     poles at exp(lambda T) for the two observer poles and the disturbance pole (1/s)."""
+    if -disturbance_pole * period > _FASTEST_POLE_T:
+        raise DesignError("controller.compensation.disturbance_pole",
+                          f"{disturbance_pole:g} 1/s is faster than a {1.0 / period:g} Hz loop can follow "
+                          f"(|pole| T = {-disturbance_pole * period:.3g} > {_FASTEST_POLE_T:g})")
     a_aug = np.zeros((5, 5))
     a_aug[:4, :4] = a
     a_aug[:4, 4:] = b

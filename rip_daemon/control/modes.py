@@ -69,4 +69,7 @@ class SwingUpController:
             self.balance.applied(u)
         if u != u:
             u = self._commanded
-        self.rates.predict(u - (self.pump.feedforward if self._pumping else self.balance.feedforward))
+        # balancing with the disturbance observer, the law took its estimate off; the nominal model
+        # of the swing observer has no disturbance in it, so it gets the estimate back
+        self.rates.predict(u - (self.pump.feedforward if self._pumping else
+                                self.balance.feedforward - self.balance.disturbance_hat))

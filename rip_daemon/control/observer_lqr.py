@@ -33,8 +33,9 @@ from rip_daemon.control.design import Design
 from rip_daemon.control.reference import Setpoint
 
 
-SWITCH_LEAD_PERIODS = 0.5  # how far ahead the friction's direction is predicted (a sweep of 0.5-3 in
-#                            benchmarks/friction_compensation.py: more overshoots the reversal)
+SWITCH_LEAD_PERIODS = 0.5  # how far ahead the friction's direction is predicted: the middle of the
+#                            period the voltage is held over (benchmarks/friction_compensation.py
+#                            compares 0 to 3 periods)
 
 
 class ObserverLqrController:
@@ -137,7 +138,8 @@ class ObserverLqrController:
                                                      + self._a34 * bd_hat + self._b3 * u_law)
                 if self._disturbance:
                     d_hat = self._eta3 + self._l31 * alpha + self._l32 * beta
-                    self.disturbance_hat = d_hat = max(-self._limit, min(self._limit, d_hat))
+                    d_hat = max(-self._limit, min(self._limit, d_hat)) if math.isfinite(d_hat) else 0.0
+                    self.disturbance_hat = d_hat
                     u_law -= d_hat
                 u_raw = self._compensate(u_law, ahead)
             else:

@@ -15,6 +15,7 @@ from hal.errors import DriverIOError
 from rip_daemon.errors import EXIT_FAULT, UsageError
 
 RECORD_COLUMNS = ("t", "alpha", "beta", "u")
+DISTURBANCE_POLE = -60.0  # 1/s: suggested with the feedforward (benchmarks/friction_compensation.py)
 
 
 class IdentifyStopped(RuntimeError):
@@ -143,14 +144,23 @@ def plant_yaml(out: dict[str, Any]) -> str:
     """The plant: block and the sim/compensation suggestions, ready to paste."""
     import yaml
 
-    doc = {"plant": out["plant"],
-           "driver": {"sim": {"friction": out["friction"], "amplifier": out["amplifier"]}},
-           "controller": {"compensation": out["compensation"]}}
     held = out["residual_rms"]["held_out"]
     held_text = f"{held:.2g} rad on held-out data" if held is not None else "no held-out data (record longer)"
-    head = (f"# identified by rip-daemon identify; residual RMS {held_text}\n"
+    text = (f"# identified by rip-daemon identify; residual RMS {held_text}\n"
             f"# given, not fitted: {', '.join(out['given'])}\n")
-    return head + yaml.safe_dump(doc, sort_keys=False)
+    text += yaml.safe_dump({"plant": out["plant"]}, sort_keys=False)
+    comp = out["compensation"]
+    if comp["deadband"] or comp["coulomb"]:
+        text += ("# the feedforward against what was found, and the observer of what it leaves (-60 1/s held\n"
+                 "# the simulated rig; slower if its estimate is noisy on yours): docs/design.md\n")
+        text += yaml.safe_dump({"controller": {"compensation": {**comp, "disturbance_pole": DISTURBANCE_POLE}}},
+                               sort_keys=False)
+    else:
+        text += "# no deadband or arm Coulomb friction found: no controller.compensation needed\n"
+    text += ("# for a simulated twin of this rig (a config with driver.kind: sim), not for the real\n"
+             "# driver's section:\n")
+    return text + yaml.safe_dump({"driver": {"sim": {"friction": out["friction"], "amplifier": out["amplifier"]}}},
+                                 sort_keys=False)
 
 
 def text(out: dict[str, Any]) -> str:

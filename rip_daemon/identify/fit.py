@@ -152,7 +152,10 @@ def _segment_robust_sigma(res: Any, segments: Sequence[Segment]) -> tuple[np.nda
     A replayed segment's residuals are strongly correlated in time, so the textbook s^2 (J'J)^-1
     is far too narrow (on the benchmark rigs it missed the truth most of the time). The segments
     are taken as independent clusters instead: the sandwich (J'J)^-1 (sum_g J_g' r_g r_g' J_g)
-    (J'J)^-1, scaled by G / (G - 1), with Student's t on G - 1 degrees of freedom."""
+    (J'J)^-1, scaled by G / (G - 1), with Student's t on G - 1 degrees of freedom. The G scores
+    sum to zero at the optimum, so the middle matrix has rank G - 1 at most: with few segments
+    some combination of the parameters gets no spread at all. Each parameter therefore takes the
+    larger of that and the textbook figure (more recordings, `--from` several, give more)."""
     jac = res.jac.toarray() if scipy.sparse.issparse(res.jac) else np.asarray(res.jac)
     clusters = len(segments)
     try:
@@ -167,7 +170,8 @@ def _segment_robust_sigma(res: Any, segments: Sequence[Segment]) -> tuple[np.nda
         meat += np.outer(score, score)
         row = rows.stop
     cov = bread @ meat @ bread * clusters / max(clusters - 1, 1)
-    sigma = np.sqrt(np.clip(np.diag(cov), 0.0, None))[:_GLOBAL]
+    textbook = bread * (2.0 * res.cost / max(1, res.fun.size - res.x.size))
+    sigma = np.sqrt(np.clip(np.maximum(np.diag(cov), np.diag(textbook)), 0.0, None))[:_GLOBAL]
     return sigma, float(scipy.stats.t.ppf(0.975, max(clusters - 1, 1)))
 
 

@@ -101,7 +101,7 @@ def pyplot(needed_by: str) -> Any:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
-        raise UsageError(f"{needed_by} needs matplotlib: pip install 'rip-daemon[plot]'") from None
+        raise UsageError(f"{needed_by} needs matplotlib: pip install -e '.[plot]' in the checkout") from None
     return plt
 
 

@@ -24,16 +24,21 @@ from rip_daemon.control.design import Design
 
 
 def _controller(design: Design) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(Ac, By, Cc, Dy) of y -> u_c, with state [eta, z] (z: the integral, when there is one)."""
+    """(Ac, By, Cc, Dy) of y -> u_c, with state [eta, z] (z: the integral, when there is one; eta
+    of three with the disturbance observer, whose estimate the law subtracts)."""
+    dob = design.disturbance
+    l_d, phi, g_y, gu = ((dob.L_d, dob.Phi, dob.Gamma_y, dob.Gamma_u) if dob is not None else
+                         (design.L_d, design.Phi, design.Gamma_y, design.Gamma_u))
     k_a, k_b = design.K[:, :2], design.K[:, 2:]
-    k_y = k_a + k_b @ design.L_d
-    gu = design.Gamma_u
-    a_c = design.Phi - gu @ k_b
-    b_y = design.Gamma_y - gu @ k_y
+    if dob is not None:
+        k_b = np.hstack([k_b, [[1.0]]])
+    k_y = k_a + k_b @ l_d
+    a_c = phi - gu @ k_b
+    b_y = g_y - gu @ k_y
     c_c, d_y = -k_b, -k_y
     if design.K_i:  # z+ = z + T alpha, u_c -= K_i z; the observer sees that u_c too
         t = design.period_s
-        a_c = np.block([[a_c, -gu * design.K_i], [np.zeros((1, 2)), np.ones((1, 1))]])
+        a_c = np.block([[a_c, -gu * design.K_i], [np.zeros((1, phi.shape[0])), np.ones((1, 1))]])
         b_y = np.vstack([b_y, [[t, 0.0]]])
         c_c = np.hstack([c_c, [[-design.K_i]]])
     return a_c, b_y, c_c, d_y

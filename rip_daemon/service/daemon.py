@@ -61,7 +61,7 @@ def status_of(loop: ControlLoop, live: Optional[LiveTelemetry] = None) -> dict[s
             "overruns": loop.overruns,
             "latency_us_p50": loop.latency.percentile(50),
             "latency_us_p99": loop.latency.percentile(99),
-            "latency_us_max": loop.latency.max,
+            "latency_us_max": round(loop.latency.max, 1),  # us; the percentiles are whole-us bucket edges
             "compute_us_p99": loop.compute.percentile(99),
         },
     })
@@ -144,8 +144,9 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
         for message in getattr(opened.driver, "warnings", ()):
             log.warning("driver", message=message)
         log.info("started", driver=config.driver.kind, clock="virtual" if lockstep else "monotonic",
-                 rate_hz=config.loop.rate_hz, K=plain(design.K.ravel()), L=plain(design.L), L_d=plain(design.L_d),
-                 observer=design.discretisation,
+                 rate_hz=config.loop.rate_hz, K=plain(design.K.ravel()), L=plain(design.L),
+                 L_d=plain(design.L_d if design.disturbance is None else design.disturbance.L_d),
+                 observer=design.discretisation if design.disturbance is None else "with disturbance",
                  limits=dict(voltage=config.limits.voltage, pendulum_angle=config.limits.pendulum_angle,
                              arm_angle=config.limits.arm_angle, engage_angle=config.limits.engage_angle),
                  telemetry=config.telemetry.path, socket=server.path,
