@@ -100,6 +100,9 @@ def test_plot_with_the_config_titles_its_gains_and_draws_a_swing_up(tmp_path):
     k = design_from_config(config).K.ravel()
     title = run_title(str(csv_path), config, design_from_config(config))
     assert "swing-up-sim.yaml" in title and f"{k[0]:.3g}" in title and "-22" in title and "-24" in title
+    assert "feedforward 0.65 V deadband, 0.6 V Coulomb" in title
+    friction = load_config(REPO / "config" / "friction-sim.yaml")
+    assert "disturbance pole -60" in run_title(str(csv_path), friction, design_from_config(friction))
     assert "give --config" in run_title(str(csv_path))
 
 

@@ -149,7 +149,13 @@ def run_title(csv_path: str, config: Any = None, design: Any = None) -> str:
     k = ", ".join(f"{v:.3g}" for v in design.K.ravel())
     poles = ", ".join(f"{p.real:.3g}" if abs(p.imag) < 1e-9 else f"{p.real:.3g}{p.imag:+.3g}j"
                       for p in design.observer_poles)
-    return f"{Path(csv_path).name}: config {Path(config.source).name}, K = [{k}], observer poles {poles}"
+    title = f"{Path(csv_path).name}: config {Path(config.source).name}, K = [{k}], observer poles {poles}"
+    comp = config.controller.compensation
+    if comp is not None:
+        title += f"; feedforward {comp.deadband:g} V deadband, {comp.coulomb:g} V Coulomb"
+        if comp.disturbance_pole is not None:
+            title += f", disturbance pole {comp.disturbance_pole:g}"
+    return title
 
 
 def plot_run(csv_path: str, output: Optional[str] = None, config: Any = None) -> str:
