@@ -94,7 +94,7 @@ class KalmanLqr:
 
 def case(base, *, rig: bool, integral: float | None = None, compensation: CompensationConfig | None = None,
          naive: bool = False, kalman: bool = False, lead: float | None = None, seconds: float = 8.0,
-         counts: int | None = None, windows: tuple[float, ...] = ()) -> dict:
+         counts: int | None = None, windows: tuple[float, ...] = (), delay_ticks: int = 0) -> dict:
     """One run; `lead` (periods) replaces the controller's prediction of the arm rate for the
     friction's direction (0: the rate estimate itself, as before the prediction)."""
     step = dataclasses.replace(base.reference.steps[0], at=0.0, amplitude=1.0)
@@ -104,6 +104,8 @@ def case(base, *, rig: bool, integral: float | None = None, compensation: Compen
     changes: dict = {"friction": FRICTION, "amplifier": DEADBAND} if rig else {}
     if counts is not None:
         changes["encoder_counts_per_rev"] = counts
+    if delay_ticks:
+        changes["delay_ticks"] = delay_ticks
     config = with_sim_driver(config)
     sim = dataclasses.replace(config.driver.settings, **changes)
     config = dataclasses.replace(config, driver=dataclasses.replace(config.driver, sections={"sim": sim}))
@@ -223,6 +225,10 @@ def main() -> None:
             base, rig=True, compensation=dataclasses.replace(with_observer, deadband=0.55)),
         "compensation + disturbance observer, deadband 0.75 V": case(
             base, rig=True, compensation=dataclasses.replace(with_observer, deadband=0.75)),
+        "plain LQR, ideal plant, readings 1 tick late": case(base, rig=False, delay_ticks=1),
+        "compensation, readings 1 tick late": case(base, rig=True, compensation=exact, delay_ticks=1),
+        "compensation + disturbance observer, readings 1 tick late": case(base, rig=True, compensation=with_observer,
+                                                                          delay_ticks=1),
         "disturbance observer alone, deadband only": case(base, rig=True, compensation=dataclasses.replace(
             with_observer, coulomb=0.0)),
         "integral 10 + compensation": case(base, rig=True, integral=10.0, compensation=exact),
