@@ -45,13 +45,34 @@ def test_the_observer_places_three_poles_and_finds_a_constant_input_disturbance(
 
 
 def test_the_sampled_loop_check_covers_the_third_observer_state(paper_config):
-    """By separation the loop's poles are the sampled state feedback's and the observer's: the
-    check must find exactly those (it would not if it forgot that the law subtracts d)."""
+    """By separation the loop's poles are the sampled state feedback's and the observer's (at the
+    nominal plant that holds whether or not the law subtracts d: the next test sees that)."""
     d = design_from_config(with_controller(paper_config, compensation=WITH_OBSERVER))
     ad, bd = zoh(d.A, d.B, d.period_s)
     expected = np.concatenate([np.linalg.eigvals(ad - bd @ d.K), np.exp(np.array([-22.0, -24.0, -60.0]) * d.period_s)])
     assert d.discrete_closed_loop_poles.size == 7
     assert np.allclose(np.sort_complex(d.discrete_closed_loop_poles), np.sort_complex(expected), atol=1e-9)
+
+
+@pytest.mark.parametrize("gain", [0.6, 1.7])
+def test_the_margin_loop_moves_as_the_controller_does_off_nominal(paper_config, gain):
+    """robustness's loop matrix with the plant getting `gain` times the voltage, against the real
+    controller stepped on the sampled plant (ZOH built here): the same trajectory. Off the
+    nominal gain the law's subtraction of d shows (separation no longer hides it)."""
+    linear = CompensationConfig(disturbance_pole=-60.0)   # no feedforward: the law stays linear
+    d = design_from_config(with_controller(paper_config, compensation=linear))
+    ad, bd = zoh(d.A, d.B, d.period_s)
+    c = ObserverLqrController(d, 1e9, linear)
+    x = np.array([0.01, 0.02, -0.05, 0.1])
+    c.reset(x[0], x[1])
+    loop = closed_loop_matrix(d, gain)
+    state = np.concatenate([x, [c._eta1, c._eta2, c._eta3]])  # the controller's own observer state
+    for _ in range(60):
+        u = c.step(x[0], x[1], 0.0)
+        c.applied(u)
+        x = ad @ x + bd.ravel() * gain * u
+        state = loop @ state
+        assert state[:4] == pytest.approx(x, abs=1e-12)
 
 
 @pytest.mark.parametrize("integral", [None, IntegralConfig(10.0)])
@@ -98,6 +119,24 @@ def test_the_estimate_starts_at_zero_on_each_engagement(paper_config):
         observed.applied(0.0)
     observed.step(0.01, 0.02, 0.0)
     assert observed.disturbance_hat == 0.0
+
+
+def test_off_and_unknown_estimates_take_nothing_off(paper_config):
+    """Disengaged (0 V out), no estimate is taken off the output, so the swing observer, which
+    adds it back, sees 0 V; an estimate that is not a number counts as 0, not as the limit."""
+    d = design_from_config(with_controller(paper_config, compensation=WITH_OBSERVER))
+    c = ObserverLqrController(d, 10.0, WITH_OBSERVER)
+    c.reset(0.0, 0.0)
+    c.step(0.0, 0.0, 0.0)
+    c._eta3 += 0.4                        # as after balancing against a 0.4 V disturbance
+    c.step(0.0, 0.0, 0.0)
+    assert c.disturbance_hat == pytest.approx(0.4)
+    assert c.step(0.0, 0.0, 0.0, enabled=False) == 0.0
+    assert c.disturbance_hat == 0.0 and c.feedforward == 0.0
+    c.step(0.0, 0.0, 0.0)                 # engaged again: started at 0
+    c._eta3 = float("nan")
+    u = c.step(0.0, 0.0, 0.0)
+    assert c.disturbance_hat == 0.0 and abs(u) < 10.0
 
 
 def test_the_friction_direction_turns_before_the_rate_estimate_does(paper_config):

@@ -121,6 +121,8 @@ def test_the_cli_refits_a_recording_and_writes_a_plant_block(identified, tmp_pat
     doc["controller"]["compensation"] = block["controller"]["compensation"]
     cfg = config_from_data(doc)  # ready to paste: the loader takes it as it is
     assert cfg.plant.arm_length == pytest.approx(truth.arm_length, rel=0.05)
+    from rip_daemon.run.session import design_from_config
+    assert design_from_config(cfg).disturbance is not None  # the suggested observer designs
     assert (tmp_path / "fit.png").read_bytes()[:4] == b"\x89PNG"
 
 

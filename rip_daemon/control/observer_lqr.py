@@ -153,6 +153,7 @@ class ObserverLqrController:
             u = 0.0
             self.saturated = False
             self._feedforward = 0.0
+            self.disturbance_hat = 0.0  # nothing is taken off a 0 V output (the swing observer reads this)
         self._was_enabled = enabled
         self._alpha, self._beta, self._u = alpha, beta, u
         self.alpha_dot_hat = ad_hat
