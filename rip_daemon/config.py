@@ -18,6 +18,7 @@ import yaml
 
 from furuta.parameters import FurutaParameters
 from hal import DRIVER_KINDS, driver_config_class
+from rip_daemon.control.swing_energy import energy_margin_problem
 from hal.errors import first_line
 from rip_daemon.errors import DEFAULT_SOCKET
 from rip_daemon.control.reference import Step
@@ -300,6 +301,9 @@ def config_from_data(data: Any, source: str = "<memory>") -> Config:
     if limits.engage_angle >= limits.pendulum_angle:
         raise ConfigError("limits.engage_angle", "must be smaller than limits.pendulum_angle")
     swing = controller.swing_up
+    margin_problem = energy_margin_problem(swing)
+    if margin_problem is not None:
+        raise ConfigError("controller.swing_up.energy_margin", margin_problem)
     if swing is not None and swing.catch_angle >= limits.pendulum_angle:
         raise ConfigError("controller.swing_up.catch_angle",
                           f"must be smaller than limits.pendulum_angle ({limits.pendulum_angle:g}): the gap "

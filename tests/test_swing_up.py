@@ -431,6 +431,23 @@ def test_an_energy_margin_no_catch_could_take_is_refused(swing_config):
         run_simulation(config, duration=1.0)
 
 
+def test_the_energy_margin_is_refused_when_the_config_is_read(tmp_path):
+    """At load, so `design` (which never builds a session) refuses it too: one line, exit 2."""
+    import yaml
+
+    from tests.test_cli_bad_input import run_cli
+
+    doc = yaml.safe_load((REPO / "config" / "swing-up-sim.yaml").read_text())
+    doc["controller"]["swing_up"]["energy_margin"] = 0.25
+    path = tmp_path / "margin.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    proc = run_cli("design", "--config", str(path), cwd=tmp_path)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        "config error: controller.swing_up.energy_margin: must be below 0.2: with the pump's largest boost "
+        "(0.3) it would aim past the most a catch takes (0.5)"]
+
+
 def test_simulate_names_the_latched_fault_not_the_first_fall(swing_config):
     swing = dataclasses.replace(swing_config.controller.swing_up, max_attempts_per_minute=1)
     config = dataclasses.replace(swing_config, controller=dataclasses.replace(swing_config.controller, swing_up=swing))

@@ -24,9 +24,9 @@ from furuta import FurutaDynamics, FurutaParameters
 from hal.base import clamp_voltage
 from rip_daemon.config import SwingUpConfig
 from rip_daemon.control.compensation import Compensation
+from rip_daemon.control.swing_energy import BOOST_MAX, BOOST_STEP
 
 BRAKE_FRACTION = 0.85  # the arm is brought to rest before this fraction of limits.arm_angle
-BOOST_STEP, BOOST_MAX = 0.05, 0.3  # normalised energy added to the target per short swing, and at most
 
 
 class SwingObserver:

@@ -24,14 +24,15 @@ from rip_daemon.control.compensation import Compensation
 from rip_daemon.control.interface import Controller
 from rip_daemon.control.modes import SwingUpController
 from rip_daemon.control.observer_lqr import ObserverLqrController
-from rip_daemon.control.swing_up import BOOST_MAX, EnergyPump, SwingObserver
+from rip_daemon.control.swing_energy import energy_margin_problem
+from rip_daemon.control.swing_up import EnergyPump, SwingObserver
 from rip_daemon.control.reference import MovePlanner, Reference, StepSchedule
 from rip_daemon.errors import DesignError
 from rip_daemon.reports.summary import RunSummary
 from rip_daemon.run.clock import Clock
 from rip_daemon.run.loop import ControlLoop, Service
 from rip_daemon.safety.pendulum_check import FrozenPendulumCheck, PendulumEquation
-from rip_daemon.safety.supervisor import CATCH_ENERGY_MAX, FaultSeen, StateChange, Supervisor
+from rip_daemon.safety.supervisor import FaultSeen, StateChange, Supervisor
 from rip_daemon.schema import ConfigError
 from rip_daemon.service.telemetry import TelemetryWriter
 from rip_daemon.service.telemetry_mcap import McapTelemetryWriter
@@ -154,10 +155,9 @@ def build_session(config: Config, clock: Clock, *, engage_at_once: bool = False,
     design = design or design_from_config(config)
     limit = config.limits.voltage
     swing = config.controller.swing_up
-    if swing is not None and swing.energy_margin + BOOST_MAX >= CATCH_ENERGY_MAX:
-        raise ConfigError("controller.swing_up.energy_margin",
-                          f"must be below {CATCH_ENERGY_MAX - BOOST_MAX:g}: with the pump's largest boost "
-                          f"({BOOST_MAX:g}) it would aim past the most a catch takes ({CATCH_ENERGY_MAX:g})")
+    problem = energy_margin_problem(swing)  # also checked at load; here for a config made in code
+    if problem is not None:
+        raise ConfigError("controller.swing_up.energy_margin", problem)
     if (config.controller.swing_up is not None and config.driver.kind == "sim"
             and config.driver.settings.dynamics == "linear"):
         raise ConfigError("driver.sim.dynamics", "controller.swing_up needs the nonlinear plant: the linear one is "

@@ -23,6 +23,7 @@ from typing import Callable, Optional
 
 from hal.errors import HalError
 from rip_daemon.config import LimitsConfig, SwingUpConfig
+from rip_daemon.control.swing_energy import CATCH_ENERGY_MAX  # the catch gate shares it with the pump
 from rip_daemon.errors import EXIT_OK
 from rip_daemon.safety import moves
 from rip_daemon.safety.faults import Fault, FaultKind, State
@@ -38,9 +39,6 @@ SWING_START_ARM_FRACTION = 0.5
 # After a fall the swing-up resumes at once only with the arm inside the zone the pump brakes
 # from (0.85 of the limit, control/swing_up.py BRAKE_FRACTION); further out, the hold-off.
 FALL_SWING_ARM_FRACTION = 0.85
-# Normalised pendulum energy (0 upright at rest) above which a pass through the catch angle is too
-# fast to catch: the pump aims at most 0.4 above (energy_margin plus its largest boost).
-CATCH_ENERGY_MAX = 0.5
 
 StateChange = Callable[[State, State, str], None]
 FaultSeen = Callable[[Fault], None]

@@ -1,0 +1,25 @@
+"""How much energy the swing-up may aim at, and how much a catch can take: the two limits the
+pump (control/swing_up.py) and the supervisor's catch gate (safety/supervisor.py) share, and the
+config check between them. Energies are normalised: 0 upright at rest, -2 hanging at rest.
+
+Nothing here imports the rest of the daemon, so the config loader can check a swing-up section
+as it reads it, and the session builder can check one made in code.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+# Above this a pass through the catch angle is too fast to catch: the pump aims at most
+# energy_margin + BOOST_MAX above the upright.
+CATCH_ENERGY_MAX = 0.5
+# Normalised energy the pump adds to its target per swing that falls short, and at most.
+BOOST_STEP, BOOST_MAX = 0.05, 0.3
+
+
+def energy_margin_problem(swing: Any) -> str | None:
+    """Why `controller.swing_up.energy_margin` cannot work with these limits, or None."""
+    if swing is not None and swing.energy_margin + BOOST_MAX >= CATCH_ENERGY_MAX:
+        return (f"must be below {CATCH_ENERGY_MAX - BOOST_MAX:g}: with the pump's largest boost "
+                f"({BOOST_MAX:g}) it would aim past the most a catch takes ({CATCH_ENERGY_MAX:g})")
+    return None
