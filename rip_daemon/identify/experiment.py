@@ -21,6 +21,7 @@ from typing import Callable, Optional
 
 from hal import Driver
 from hal.errors import HalError
+from rip_daemon.safety.readings import implausible_reading
 
 Row = tuple[float, float, float, float]  # t, alpha, beta, u
 SINES_HZ = (0.4, 0.9, 1.7, 2.9, 4.3, 6.1)
@@ -76,14 +77,12 @@ class _Guard:
 
     def check(self, alpha: float, beta: float, last_u: float) -> Optional[str]:
         plan = self.plan
-        if not (math.isfinite(alpha) and math.isfinite(beta)):
-            return f"a reading is not a number (alpha = {alpha}, beta = {beta})"
+        problem = implausible_reading(alpha, beta, self.prev, plan.max_jump)  # the supervisor's rule
+        if problem is not None:
+            return problem
         if self.alpha0 is None:
             self.alpha0 = alpha
         if self.prev is not None:
-            jump = max(abs(alpha - self.prev[0]), abs(math.remainder(beta - self.prev[1], 2 * math.pi)))
-            if not jump <= plan.max_jump:
-                return f"an angle jumped by {jump:.3f} rad in one tick"
             moving = alpha != self.prev[0]
             if moving:
                 self.still_driven_s = 0.0

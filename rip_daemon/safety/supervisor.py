@@ -28,6 +28,7 @@ from rip_daemon.errors import EXIT_OK
 from rip_daemon.safety import moves
 from rip_daemon.safety.faults import Fault, FaultKind, State
 from rip_daemon.safety.hold import HoldTimer
+from rip_daemon.safety.readings import implausible_reading
 
 from rip_daemon.safety.pendulum_check import FrozenPendulumCheck
 
@@ -128,18 +129,17 @@ class Supervisor:
     def _observe(self, t: float, alpha: float, beta: float, u_applied: float) -> State:
         if self.state is State.STOPPED:
             return self.state
-        if not (math.isfinite(alpha) and math.isfinite(beta)):
-            return self.fault(t, FaultKind.IMPLAUSIBLE_READING, f"alpha={alpha}, beta={beta} (not a number)")
         prev = self._prev
+        problem = implausible_reading(alpha, beta, prev, self.limits.max_jump)
+        if problem is not None:
+            if math.isfinite(alpha) and math.isfinite(beta):
+                self._prev = (alpha, beta)
+            return self.fault(t, FaultKind.IMPLAUSIBLE_READING, problem)
         self._prev = (alpha, beta)
         db_rate = math.nan
         if prev is not None:
             da = alpha - prev[0]
             db = math.remainder(beta - prev[1], 2.0 * math.pi)  # beta wraps at +/-pi when hanging
-            jump = self.limits.max_jump
-            if abs(da) > jump or abs(db) > jump:
-                return self.fault(t, FaultKind.IMPLAUSIBLE_READING,
-                                  f"angle jumped by {max(abs(da), abs(db)):.3f} rad in one tick (limit {jump:g} rad)")
             self._update_still(da, db)
             db_rate = db / self.period_s
             frozen = None
