@@ -46,6 +46,11 @@ LONG = {
 }
 
 
+def heading(title: str, rec: dict) -> list[str]:
+    """A section's first lines: its title, then the command and when and where it ran."""
+    return [title, "", f"`{rec['command']}` ({rec['finished']}, {rec['git']})", ""]
+
+
 def goal_cell(met: object) -> str:
     return "n/a" if met is None else "yes" if met else "no"
 
@@ -99,7 +104,7 @@ def render() -> str:
     rec = load("controller_step")
     if rec:
         r = rec["result"]
-        lines += ["## Controller step (issue 2)", "", f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+        lines += [*heading("## Controller step (issue 2)", rec),
                   "| implementation | p50 (us) | p99 (us) |", "|---|---|---|",
                   f"| rip-daemon controller (plain floats) | {f(r['plain']['p50_us'], 2)} | {f(r['plain']['p99_us'], 2)} |",
                   f"| numpy matrices, same law | {f(r['numpy']['p50_us'], 2)} | {f(r['numpy']['p99_us'], 2)} |", "",
@@ -109,7 +114,7 @@ def render() -> str:
     rec = load("simulate_rtf")
     if rec:
         r = rec["result"]
-        lines += ["## The 40-s paper scenario through `simulate` (issue 2)", "", f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+        lines += [*heading("## The 40-s paper scenario through `simulate` (issue 2)", rec),
                   "| simulator | wall (s, median) | real-time factor |", "|---|---|---|",
                   f"| rip-daemon simulate (the daemon's loop, lockstep) | {f(r['rip_daemon']['wall_s_median'], 3)} | {f(r['rip_daemon']['realtime_factor_median'])}x |",
                   f"| python-control input_output_response, same closed loop | {f(r['python_control']['wall_s_median'], 3)} | {f(r['python_control']['realtime_factor_median'])}x |", "",
@@ -118,7 +123,7 @@ def render() -> str:
     rec = load("loop_latency")
     if rec:
         r = rec["result"]
-        lines += ["## Loop latency against cyclictest (issue 3)", "", f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+        lines += [*heading("## Loop latency against cyclictest (issue 3)", rec),
                   "Both at SCHED_FIFO 80, 5 ms period, absolute deadlines; runs alternated.", "",
                   "| round | daemon p50 / p99 / max (us) | daemon late ticks | cyclictest p50 / p99 / max (us) | cyclictest late | p99 ratio |",
                   "|---|---|---|---|---|---|"]
@@ -131,7 +136,7 @@ def render() -> str:
     rec = load("stop_latency")
     if rec:
         s = rec["result"]["summary"]
-        lines += ["## Stop to exit (issue 3)", "", f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+        lines += [*heading("## Stop to exit (issue 3)", rec),
                   "| how | median (s) | max (s) | every run ended with a 0 V `stopped` row, exit 0 |", "|---|---|---|---|"]
         for how in ("socket", "sigterm", "cli"):
             lines.append(f"| {how} | {f(s[how]['median_s'], 3)} | {f(s[how]['max_s'], 3)} | {s[how]['all_ended_at_0V_stopped']} |")
@@ -140,7 +145,7 @@ def render() -> str:
     rec = load("socket_flood")
     if rec:
         r = rec["result"]
-        lines += ["## Control socket flooded with bad requests (issue 5)", "", f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+        lines += [*heading("## Control socket flooded with bad requests (issue 5)", rec),
                   "| round | quiet p99 (us) | flooded p99 (us) | requests / error replies | ratio |", "|---|---|---|---|---|"]
         for i, rd in enumerate(r["rounds"], 1):
             q, fl = rd["quiet"], rd["flooded"]
@@ -148,14 +153,13 @@ def render() -> str:
         lines += ["", f"Median p99 ratio {f(r['p99_ratio_median'], 2)}.", ""]
     rec = load("driver_io")
     if rec:
-        lines += ["## Driver I/O (issue 4)", "", f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+        lines += [*heading("## Driver I/O (issue 4)", rec),
                   "The full JSON is in `docs/benchmarks/driver_io.json`.", "", "```json",
                   json.dumps(_driver_summary(rec["result"]), indent=2), "```", ""]
     rec = load("frozen_encoder")
     if rec:
         r = rec["result"]
-        lines += ["## Frozen encoders: detection against false trips (issue 9)", "",
-                  f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+        lines += [*heading("## Frozen encoders: detection against false trips (issue 9)", rec),
                   f"`limits.frozen_residual` {r['limits.frozen_residual_rad']} rad, `limits.frozen_time` "
                   f"{r['limits.frozen_time_s']} s. Faults injected at {len(r['detections']['frozen_encoder'])} "
                   "moments of the paper's schedule (lockstep sim); `frozen_pendulum_encoder` freezes the pendulum "
@@ -189,8 +193,7 @@ def render() -> str:
     rec = load("identify_sim")
     if rec:
         r = rec["result"]
-        lines += ["## identify on simulated rigs with the truth hidden (issue 10)", "",
-                  f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+        lines += [*heading("## identify on simulated rigs with the truth hidden (issue 10)", rec),
                   f"Each rig 10-30 % off Table 1 in five parameters, {r['coulomb_true']} N m arm Coulomb friction, "
                   f"{r['deadband_true']} V deadband; the fit starts from Table 1.", "",
                   "| seed | [A B] error | Coulomb error | deadband error (V) | held-out RMS (mrad) | identified design "
@@ -209,7 +212,7 @@ def render() -> str:
     rec = load("robustness_speed")
     if rec:
         r = rec["result"]
-        lines += ["## Robustness sweep speed (issue 10)", "", f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+        lines += [*heading("## Robustness sweep speed (issue 10)", rec),
                   f"{r['samples']} samples of {r['duration_s']:g} s on {r['cores']} cores: {r['wall_s_1_worker']} s with 1 "
                   f"worker, {r['wall_s_2_workers']} s with 2, {r['speedup_2_over_1']}x; identical results: "
                   f"{r['identical_results']}; balanced {100 * r['balanced_fraction']:.1f} %. Goal (<= 60 s, >= 1.7x): "
@@ -217,8 +220,7 @@ def render() -> str:
     rec = load("friction_compensation")
     if rec:
         r = rec["result"]
-        lines += ["## Holding a setpoint on a frictional arm (issue 10)", "",
-                  f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+        lines += [*heading("## Holding a setpoint on a frictional arm (issue 10)", rec),
                   f"A 1 rad step at t = 0; the rig has {r['rig']['arm_coulomb_nm']} N m arm Coulomb friction and a "
                   f"{r['rig']['deadband_v']} V deadband (except the ideal-plant row). Over {r['window_after_step_s'][0]}-"
                   f"{r['window_after_step_s'][1]} s after the step (lockstep sim):", "",
@@ -247,8 +249,7 @@ def render() -> str:
     rec = load("swing_up")
     if rec:
         r = rec["result"]
-        lines += ["## Swing-up and recovery on realistic rigs (issue 11)", "",
-                  f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+        lines += [*heading("## Swing-up and recovery on realistic rigs (issue 11)", rec),
                   f"{r['trials']} rigs within +/-10 % of `{r['config']}` (seed {r['seed']}), hanging at rest: balanced "
                   f"({r['criteria']['balanced']}) within {r['criteria']['swing_up_within_s']:g} s, |u| and the arm within "
                   f"limits, in {r['swing_up_goal_met']} of {r['trials']}; balanced again within "
@@ -263,7 +264,7 @@ def render() -> str:
     rec = load("shaping")
     if rec:
         r = rec["result"]
-        lines += ["## A full-turn move, shaped (issue 11)", "", f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+        lines += [*heading("## A full-turn move, shaped (issue 11)", rec),
                   "| case | 2-98 % (s) | overshoot (rad) | max \\|beta\\| (rad) | max \\|u\\| (V) | error 4 s after (rad) | fault | goal met |",
                   "|---|---|---|---|---|---|---|---|"]
         for name, c in r["cases"].items():
@@ -280,8 +281,7 @@ def render() -> str:
     rec = load("live_latency")
     if rec:
         r = rec["result"]
-        lines += ["## Loop latency while streaming to viewers (issue 12)", "",
-                  f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+        lines += [*heading("## Loop latency while streaming to viewers (issue 12)", rec),
                   f"{r['rounds']} rounds of {r['seconds']:g} s each way, alternating, on {r['cores']} cores: latency p99 "
                   f"median {f(r['p99_us_plain_median'])} us with no live telemetry, {f(r['p99_us_live_median'])} us with "
                   f"a subscribed Foxglove client and UDP streaming; ratio {r['ratio_live_over_plain']} "
@@ -299,7 +299,7 @@ def render() -> str:
         rec = load(name)
         if rec:
             r = rec["result"]
-            lines += [f"## {title}", "", f"`{rec['command']}` ({rec['finished']}, {rec['git']})", "",
+            lines += [*heading(f"## {title}", rec),
                       "| ticks | telemetry rows | overruns (periods) | falls | fault | RSS after warm-up / last (KiB) | RSS growth (KiB) | latency p99 (us) |",
                       "|---|---|---|---|---|---|---|---|",
                       f"| {r['ticks']} | {r['telemetry_rows']} | {r['overruns']} | {r['falls']} | {cell(r['fault'] or 'none')} | "
