@@ -92,15 +92,16 @@ class KalmanLqr:
         self.x = self.ad @ self.x + self.bd * (u - self.feedforward)
 
 
-def case(base, *, rig: bool, integral: float | None = None, compensation: CompensationConfig | None = None,
-         naive: bool = False, kalman: bool = False, lead: float | None = None, seconds: float = 8.0,
-         counts: int | None = None, windows: tuple[float, ...] = (), delay_ticks: int = 0) -> dict:
-    """One run; `lead` (periods) replaces the controller's prediction of the arm rate for the
-    friction's direction (0: the rate estimate itself, as before the prediction)."""
-    step = dataclasses.replace(base.reference.steps[0], at=0.0, amplitude=1.0)
+def run_rig(base, steps: tuple, seconds: float, *, rig: bool, integral: float | None = None,
+            compensation: CompensationConfig | None = None, naive: bool = False, kalman: bool = False,
+            lead: float | None = None, counts: int | None = None, delay_ticks: int = 0):
+    """One lockstep run of `steps` on the ideal plant or (`rig`) the frictional one; the rows
+    (t, r, true alpha, true beta, alpha as read) and the session. `lead` (periods) replaces the
+    controller's prediction of the arm rate for the friction's direction (0: the rate estimate
+    itself, as before the prediction)."""
     ctl = dataclasses.replace(base.controller, integral=IntegralConfig(integral) if integral else None,
                               compensation=compensation)
-    config = dataclasses.replace(base, controller=ctl, reference=dataclasses.replace(base.reference, steps=(step,)))
+    config = dataclasses.replace(base, controller=ctl, reference=dataclasses.replace(base.reference, steps=steps))
     changes: dict = {"friction": FRICTION, "amplifier": DEADBAND} if rig else {}
     if counts is not None:
         changes["encoder_counts_per_rev"] = counts
@@ -130,6 +131,13 @@ def case(base, *, rig: bool, integral: float | None = None, compensation: Compen
             return c
     s = build_session(config, VirtualClock(), engage_at_once=True, services=[Probe()], controller_factory=factory)
     s.run(seconds)
+    return rows, s
+
+
+def case(base, *, rig: bool, seconds: float = 8.0, windows: tuple[float, ...] = (), **law) -> dict:
+    """A 1 rad step at t = 0 (`law`: run_rig's options): the figures over the goal's window."""
+    step = dataclasses.replace(base.reference.steps[0], at=0.0, amplitude=1.0)
+    rows, s = run_rig(base, (step,), seconds, rig=rig, **law)
     window = [r for r in rows if WINDOW[0] <= r[0] <= WINDOW[1] + 1e-9]
     true_alpha = [r[2] for r in window]
     read_alpha = [r[4] for r in window]
@@ -155,27 +163,8 @@ def beta_by_step(base, *, rig: bool, compensation: CompensationConfig | None = N
     20, down at 30): the first starts from rest, the others from wherever the hunting left the
     arm, so one transient peak is not the whole story."""
     steps = tuple(dataclasses.replace(base.reference.steps[0], at=10.0 * k, amplitude=(-1.0) ** k) for k in range(4))
-    config = dataclasses.replace(base, controller=dataclasses.replace(base.controller, compensation=compensation),
-                                 reference=dataclasses.replace(base.reference, steps=steps))
-    config = with_sim_driver(config)
-    changes: dict = {"friction": FRICTION, "amplifier": DEADBAND} if rig else {}
-    sim = dataclasses.replace(config.driver.settings, **changes)
-    config = dataclasses.replace(config, driver=dataclasses.replace(config.driver, sections={"sim": sim}))
-    rows: list[tuple[float, float]] = []
-
-    class Probe:
-        def poll(self, loop) -> None:
-            rows.append((loop.t, loop.driver.ground_truth()[1]))
-
-    def factory(design, limit):
-        c = ObserverLqrController(design, limit, compensation=compensation)
-        if lead is not None:
-            c.switch_lead = lead * design.period_s
-        return c
-
-    s = build_session(config, VirtualClock(), engage_at_once=True, services=[Probe()], controller_factory=factory)
-    s.run(40.0)
-    return [round(max(abs(b) for t, b in rows if at <= t <= at + 3.0), 4) for at in (0.0, 10.0, 20.0, 30.0)]
+    rows, _ = run_rig(base, steps, 40.0, rig=rig, compensation=compensation, lead=lead)
+    return [round(max(abs(r[3]) for r in rows if at <= r[0] <= at + 3.0), 4) for at in (0.0, 10.0, 20.0, 30.0)]
 
 
 def main() -> None:
