@@ -54,34 +54,30 @@ def test_the_mcap_package_reads_it_with_its_summary(tmp_path):
         assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
 
 
-def test_start_finishes_the_file_on_sigterm_and_rows_equal_ticks(tmp_path):
-    cfg = mcap_config(tmp_path)
-    daemon = spawn("start", "--config", str(cfg))
+def signalled_while_balancing(tmp_path, sig: int, after_s: float) -> tuple[int, str]:
+    """`start` on the MCAP config, sent `sig` `after_s` into balancing: (exit code, stderr)."""
+    daemon = spawn("start", "--config", str(mcap_config(tmp_path)))
     try:
         wait_for_state(tmp_path / "control.sock", ("balancing",))
-        time.sleep(0.5)
-        daemon.send_signal(signal.SIGTERM)
+        time.sleep(after_s)
+        daemon.send_signal(sig)
         _out, err = daemon.communicate(timeout=30)
     finally:
         if daemon.poll() is None:
             daemon.kill()
-    assert daemon.returncode == 0, err
+    return daemon.returncode, err
+
+
+def test_start_finishes_the_file_on_sigterm_and_rows_equal_ticks(tmp_path):
+    returncode, err = signalled_while_balancing(tmp_path, signal.SIGTERM, 0.5)
+    assert returncode == 0, err
     states, _events, complete = read_mcap(tmp_path / "run.mcap")
     assert complete and len(states) == stopped_event(err)["ticks"] == stopped_event(err)["telemetry_rows"]
     assert states[-1]["state"] == "stopped" and states[-1]["u"] == 0.0
 
 
 def test_after_a_sigkill_everything_before_the_last_flush_is_there(tmp_path):
-    cfg = mcap_config(tmp_path)
-    daemon = spawn("start", "--config", str(cfg))
-    try:
-        wait_for_state(tmp_path / "control.sock", ("balancing",))
-        time.sleep(2.5)
-        daemon.send_signal(signal.SIGKILL)
-        daemon.communicate(timeout=30)
-    finally:
-        if daemon.poll() is None:
-            daemon.kill()
+    signalled_while_balancing(tmp_path, signal.SIGKILL, 2.5)
     states, _events, complete = read_mcap(tmp_path / "run.mcap")
     assert not complete  # no summary or footer: it was killed
     assert len(states) >= 200  # it flushes about once a second: at most the last second is missing
