@@ -28,6 +28,7 @@ SHORT = {
     "socket_flood": ["benchmarks/socket_flood.py", "--rounds", "2", "--seconds", "15"],
     "driver_io": ["benchmarks/driver_io.py"],
     "frozen_encoder": ["benchmarks/frozen_encoder.py", "--hours", "1"],
+    "frozen_encoder_bound": ["benchmarks/frozen_encoder_bound.py"],
     "friction_compensation": ["benchmarks/friction_compensation.py"],
     "robustness_speed": ["benchmarks/robustness_speed.py"],
     "identify_sim": ["benchmarks/identify_sim.py", "--trials", "10"],
@@ -190,6 +191,37 @@ def render() -> str:
         lines += ["", f"False trips: {r['false_trips']} in {r['balanced_hours']} h of balancing. Margins: frozen_time / longest hold "
                   f"{f(r['margin_ratio_frozen_time_over_longest_hold'], 2)}x, frozen_residual / largest residual "
                   f"{f(r['margin_ratio_frozen_residual_over_largest'], 2)}x.", ""]
+    rec = load("frozen_encoder_bound")
+    if rec:
+        r, sm = rec["result"], rec["result"]["summary"]
+        lines += [*heading("## Frozen pendulum encoder: how soon any rule could know (issue 9)", rec),
+                  f"{sm['cases']} freeze moments (the 15 above and more at random). A *legitimate run* is a working "
+                  f"encoder on the same sim that gives every reading of the frozen run until {r['window_s']} s after "
+                  f"the freeze; it branches off the frozen run's true motion {r['branch_s']} s before the freeze, "
+                  f"with a voltage disturbance of any shape (at most {r['voltage_disturbance_max_V']} V) and, in the "
+                  "last columns, a torque on the pendulum. *ruled out after*: from then on no voltage-only one "
+                  "exists; no rule that tolerates such a disturbance can fault sooner. Torques are also given in "
+                  f"units of gravity's torque one count from upright ({r['one_count_of_gravity_Nm']:.3g} N m). "
+                  "*replayed*: the run found, through the daemon's loop on the sim, and the readings of it that "
+                  "differ from the frozen run's (0: indistinguishable; more: the linear programme's candidate "
+                  "does not survive the nonlinear plant and proves nothing). *none*: no run within the voltage "
+                  "bound, whatever the torque.", "",
+                  "| frozen at (s) | daemon detected after (s) | ruled out after (s) | voltage-only run: \|d\| max (V), "
+                  "readings differing | with a pendulum torque: \|torque\| max (gravity counts), readings differing |",
+                  "|---|---|---|---|---|"]
+        for c in rec["result"]["cases"]:
+            v, w = c["voltage_only"], c["voltage_and_pendulum_torque"]
+            lines.append(f"| {c['at']} | {f(c['detected_after_s'], 3)} | {f(c['legitimate_run_ruled_out_after_s'], 3)} | "
+                         + (f"{v['voltage_max_abs_V']:.3f}, {v['replayed']['readings_that_differ']}" if v else "none")
+                         + " | " + (f"{w['torque_over_one_count_of_gravity']:.2f}, {w['replayed']['readings_that_differ']}"
+                                    if w else "none") + " |")
+        lines += ["", f"Detected by the daemon within {r['window_s']} s: {sm['detected_within_window']} of {sm['cases']} "
+                  f"(at most {f(sm['detected_after_s_max'], 3)} s). Could be ruled out within {r['window_s']} s by a "
+                  f"rule with the model exact and no margin: at most {sm['could_be_ruled_out_within_window']}. "
+                  f"Indistinguishable through {r['window_s']} s from a working encoder with a voltage disturbance "
+                  f"alone (replayed, every reading the same): {len(sm['indistinguishable_through_window_voltage_only'])}"
+                  f" ({', '.join(str(a) for a in sm['indistinguishable_through_window_voltage_only']) or 'none'}). "
+                  f"The daemon's lag behind *ruled out after*: median {f(sm['detection_lag_behind_ruled_out_s_median'], 3)} s.", ""]
     rec = load("identify_sim")
     if rec:
         r = rec["result"]
