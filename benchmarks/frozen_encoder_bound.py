@@ -1,30 +1,32 @@
 """Benchmark: how soon any rule could tell a frozen pendulum encoder from a working one.
 
-For each freeze moment (the 15 of benchmarks/frozen_encoder.py and `--random` more; the pendulum
-count stands still, the arm's counts on, on the lockstep paper sim) this asks the readings
-themselves: is there a legitimate run, a working encoder on the same rig, that gives every
-reading of the frozen run, bit for bit, until `--window` (0.3 s) after the freeze? The
-controller sees the same readings, so it writes the same voltages; no rule that sees only the
-readings and the voltages can fault the frozen run within the window without faulting that
-working rig too.
+A rule sees only the readings and the voltages it wrote, so it can fault a freeze only once no
+working encoder could have given the same readings. For each freeze moment (the 15 of
+benchmarks/frozen_encoder.py and `--random` more; the pendulum count stands still, the arm's
+counts on, on the lockstep paper sim) this looks for such a legitimate run and runs it.
 
-A legitimate run is the frozen run's own true motion until `--branch` (0.5 s) before the freeze,
-and from there the same with a disturbance added: a voltage at the motor input, at most
-`--voltage` (the 1-hour soak's 0.5 V) and of any shape, and, in the second search, a torque on the
-pendulum's joint (a draught, the encoder's cable). Its deviation from the true motion obeys the
-linear model sampled with the inputs held, and every reading must stay in its count: a linear
-programme (scipy.optimize.linprog, HiGHS). `voltage_only` is the smallest voltage that makes
-one exist, `voltage_and_pendulum_torque` the smallest torque with the voltage within its bound.
-Each one found is then run for real: the daemon's loop on the sim with a working encoder, the
-voltage played into the sim's disturbance input and the torque as pushes, its readings compared
-with the frozen run's count for count (`replayed`). `legitimate_run_ruled_out_after_s` is the
-first tick at which no voltage-only run exists: no rule that tolerates such a disturbance can
-fault sooner (a run branching earlier could only add candidates), and only a rule with the model
-exact and no margin could fault that soon. Beside them, when the daemon's rules fault the freeze.
+A legitimate run is the frozen run's own true motion until `--branch` (0.5 s) before the
+freeze, and from there the same rig with a disturbance added: a voltage at the motor input, at
+most `--voltage` (0.5 V), and, in a second search, a torque on the pendulum's joint too (a
+draught, the encoder's cable); each held for `--hold` periods at a time (1: any shape the 200 Hz
+loop can see). Its deviation from the true motion obeys the linear model sampled with the inputs held,
+and every reading must stay in the frozen run's count, kept `REPLAY_MARGIN` inside it: a linear
+programme (scipy.optimize.linprog, HiGHS). What it finds is then run for real: the daemon's loop
+on the sim with a working encoder, the voltage played into the sim's disturbance input and the
+torque as pushes; its readings and the voltages the controller wrote are compared with the frozen
+run's (`replayed`). The controller sees the same readings, so it writes the same voltages, and
+no rule can fault the frozen run there without faulting that working rig too.
+
+Per moment: `voltage_only`, the legitimate run with the smallest voltage that keeps every reading
+through `--window` (0.3 s) after the freeze; `voltage_and_pendulum_torque`, the smallest torque
+with the voltage within its bound (then the smallest voltage at that torque); and
+`indistinguishable_until_s`, the longest time after the freeze through which a voltage-only run
+replays with every reading the same: no rule that tolerates such a disturbance can fault the
+freeze by then. Beside them, when the daemon's own rules fault it.
 
 Prints one JSON object.
 
-    python benchmarks/frozen_encoder_bound.py [--window 0.3] [--voltage 0.5] [--random 45]
+    python benchmarks/frozen_encoder_bound.py [--window 0.3] [--voltage 0.5] [--hold 1] [--random 45]
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ import random
 import sys
 import time
 from pathlib import Path
+from typing import NamedTuple, Optional
 
 import numpy as np
 from scipy.linalg import expm
@@ -50,12 +53,14 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 from frozen_encoder import FREEZE_AT, PAPER_SIM, detection, sim_with  # noqa: E402
 from furuta import FurutaDynamics  # noqa: E402
 from furuta.linear import linearise  # noqa: E402
-from rip_daemon.config import load_config  # noqa: E402
+from hal.sim.driver import SimDriver  # noqa: E402
+from rip_daemon.config import Config, load_config  # noqa: E402
 from rip_daemon.run.clock import VirtualClock  # noqa: E402
-from rip_daemon.run.session import build_session  # noqa: E402
+from rip_daemon.run.session import build_session, with_sim_driver  # noqa: E402
 
-REPLAY_MARGIN = 0.02  # of a count: a candidate to replay keeps this far inside each count if it can,
-# room for the nonlinearity the linear programme leaves out
+REPLAY_MARGIN = 0.02  # of a count: a candidate keeps this far inside each count, room for the
+# nonlinearity the linear programme leaves out (without it the candidates fail the replay)
+SEARCH_BEYOND_S = 0.2  # how far past the window `indistinguishable_until_s` is looked for
 
 
 @dataclasses.dataclass
@@ -68,7 +73,42 @@ class Record:
     truth: np.ndarray      # (n, 4) the true state at t_k
 
 
-def record(config, at: float, until: float) -> Record:
+class SampledModel(NamedTuple):
+    """x[k+1] = phi x[k] + (g_volts - g_next) d[k] + g_next d[k+1] + g_torque tau[k]."""
+
+    phi: np.ndarray
+    g_volts: np.ndarray
+    g_torque: np.ndarray
+    g_next: np.ndarray  # the share of a voltage the sim's integrator reads at the end of the period
+
+
+class Window(NamedTuple):
+    """Tick indices into a Record: the branch point, the freeze, the window's last tick."""
+
+    start: int
+    freeze: int
+    end: int
+
+
+def window_ticks(rec: Record, at: float, branch: float, window: float) -> Window:
+    t = rec.t
+    return Window(int(np.searchsorted(t, at - branch - 1e-9)), int(np.searchsorted(t, at - 1e-9)),
+                  int(np.searchsorted(t, at + window - 1e-9)))
+
+
+def check_plain_sim(config: Config) -> None:
+    """The replay swaps in its own disturbance and compares exact readings: it needs a sim with no
+    disturbance, noise, delay, zero offset, friction or amplifier of its own."""
+    sim = config.driver.settings
+    extras = {"disturbance": sim.disturbance, "noise_std": sim.noise_std, "delay_ticks": sim.delay_ticks,
+              "pendulum_offset": sim.pendulum_offset, "friction": sim.friction, "amplifier": sim.amplifier,
+              "pushes": sim.pushes}
+    present = [k for k, v in extras.items() if v]
+    if present:
+        raise SystemExit(f"frozen_encoder_bound: the sim must be plain; this one sets {', '.join(present)}")
+
+
+def record(config: Config, at: float, until: float) -> Record:
     """The frozen run with the frozen-encoder rules out of reach, so it goes on past detection."""
     from hal.sim.config import FaultConfig
 
@@ -87,149 +127,164 @@ def record(config, at: float, until: float) -> Record:
     return Record(t=a[:, 0], readings=a[:, 1:3], volts=a[:, 3], truth=a[:, 4:8])
 
 
-def sampled_model(plant, period: float, substeps: int) -> tuple[np.ndarray, ...]:
-    """Phi, Gamma_voltage, Gamma_torque: the linear model at upright sampled with the inputs held;
-    and Gamma_next, the share of a voltage disturbance the sim's integrator takes from the next
-    period (the last RK4 stage of a period reads the input at its end: h/6 B, h one substep)."""
+def sampled_model(plant, period: float, substeps: int) -> SampledModel:
+    """The linear model at upright sampled with the inputs held over each period. The sim's last
+    RK4 stage of a period reads the voltage at the period's end, h/6 B with h one substep: that
+    share comes from the next period's disturbance (g_next)."""
     a, b = linearise(plant)
     dyn, x0 = FurutaDynamics(plant), (0.0, 0.0, 0.0, 0.0)
     b_torque = np.array(dyn.derivative(x0, 0.0, False, 1.0)) - np.array(dyn.derivative(x0, 0.0))
     m = np.zeros((6, 6))
     m[:4, :4], m[:4, 4], m[:4, 5] = a, b[:, 0], b_torque  # exact: the derivative is affine in the torque
     e = expm(m * period)
-    return e[:4, :4], e[:4, 4], e[:4, 5], b[:, 0] * period / substeps / 6.0
+    return SampledModel(e[:4, :4], e[:4, 4], e[:4, 5], b[:, 0] * period / substeps / 6.0)
 
 
-def legitimate_run(rec: Record, start: int, end: int, model, quantum: float, voltage: float,
-                   torque_allowed: bool, margin: float = 0.0) -> dict | None:
-    """A working encoder that gives every reading until tick `end`, the run's own true motion up
-    to tick `start` and disturbed from there: the smallest
-    voltage disturbance (torque_allowed False) or, with the voltage within `voltage`, the smallest
-    pendulum torque that makes one; None when there is none. Variables, each tick: the state's
-    deviation from the truth (4), the voltage and torque causing it (2); then the two bounds.
-    `margin` (of a count) shrinks every count's interval."""
-    phi, g_v, g_t, g_next = model
-    n = end - start + 1              # states 0..n-1 of the window, inputs 0..n-2
-    nx, nu = 4 * n, 2 * (n - 1)
-    n_var = nx + nu + 2              # ..., voltage bound w, torque bound s
-    w_var, s_var = n_var - 2, n_var - 1
-    rows, cols, vals = [], [], []
+def legitimate_run(rec: Record, start: int, end: int, model: SampledModel, quantum: float,
+                   voltage: float, torque_allowed: bool, margin: float = REPLAY_MARGIN,
+                   hold: int = 1) -> Optional[dict]:
+    """A working encoder that gives every reading until tick `end`: the run's own true motion at
+    tick `start`, disturbed from there. Without a torque, the smallest voltage (within `voltage`)
+    that makes one; with one, the smallest torque with the voltage within `voltage`, then the
+    smallest voltage at that torque. None when there is none. `margin` (of a count) shrinks every
+    count; the voltage and the torque change only every `hold` periods.
+
+    Variables: the state's deviation from the truth at each tick (4 n), the voltage over each
+    period (n: the last one reaches tick `end` through g_next), the torque over each period
+    (n - 1), then the voltage bound w and the torque bound s."""
+    n = end - start + 1
+    nx = 4 * n
+    volt, torq = nx, nx + n              # first voltage, first torque variable
+    w_var, s_var = nx + 2 * n - 1, nx + 2 * n
+    n_var = s_var + 1
+    eq_rows: list[int] = []
+    eq_cols: list[int] = []
+    eq_vals: list[float] = []
+
+    def put(row: int, col: int, value: float) -> None:
+        eq_rows.append(row)
+        eq_cols.append(col)
+        eq_vals.append(value)
+
     eq = 0
-    for k in range(n - 1):  # x[k+1] - Phi x[k] - (g_v - g_next) d[k] - g_next d[k+1] - g_t tau[k] = 0
+    for k in range(n - 1):
         for i in range(4):
-            rows.append(eq); cols.append(4 * (k + 1) + i); vals.append(1.0)
+            put(eq, 4 * (k + 1) + i, 1.0)
             for j in range(4):
-                if phi[i, j] != 0.0:
-                    rows.append(eq); cols.append(4 * k + j); vals.append(-phi[i, j])
-            rows += [eq, eq]; cols += [nx + 2 * k, nx + 2 * k + 1]; vals += [g_next[i] - g_v[i], -g_t[i]]
-            if k + 1 < n - 1:        # past the window the voltage disturbance is 0
-                rows.append(eq); cols.append(nx + 2 * (k + 1)); vals.append(-g_next[i])
+                if model.phi[i, j] != 0.0:
+                    put(eq, 4 * k + j, -model.phi[i, j])
+            put(eq, volt + k, model.g_next[i] - model.g_volts[i])
+            put(eq, volt + k + 1, -model.g_next[i])
+            put(eq, torq + k, -model.g_torque[i])
             eq += 1
-    a_eq = coo_matrix((vals, (rows, cols)), shape=(eq, n_var)).tocsr()
-    ub_rows, ub_cols, ub_vals = [], [], []
+    for first, count in ((volt, n), (torq, n - 1)):  # each disturbance held `hold` periods from the branch
+        for k in range(1, count):
+            if k % hold:
+                put(eq, first + k, 1.0)
+                put(eq, first + k - 1, -1.0)
+                eq += 1
+    a_eq = coo_matrix((eq_vals, (eq_rows, eq_cols)), shape=(eq, n_var)).tocsr()
+    ub_rows: list[int] = []
+    ub_cols: list[int] = []
+    ub_vals: list[float] = []
     r = 0
-    for k in range(n - 1):           # |d[k]| <= w, |tau[k]| <= s
-        for offset, bound in ((0, w_var), (1, s_var)):
+    for first, count, bound in ((volt, n, w_var), (torq, n - 1, s_var)):  # |d| <= w, |tau| <= s
+        for k in range(count):
             for sign in (1.0, -1.0):
-                ub_rows += [r, r]; ub_cols += [nx + 2 * k + offset, bound]; ub_vals += [sign, -1.0]
+                ub_rows += [r, r]
+                ub_cols += [first + k, bound]
+                ub_vals += [sign, -1.0]
                 r += 1
     a_ub = coo_matrix((ub_vals, (ub_rows, ub_cols)), shape=(r, n_var)).tocsr()
     half = quantum * (0.5 - margin)
-    bounds: list[tuple] = []
-    bounds += [(0.0, 0.0)] * 4       # the run itself at `start`: the same history, the same readings
-    for k in range(start + 1, end + 1):  # then each reading stays in its count; the rates are free
+    bounds: list[tuple] = [(0.0, 0.0)] * 4  # the run itself at `start`: the same history, the same readings
+    for k in range(start + 1, end + 1):      # then each reading stays in its count; the rates are free
         for axis in (0, 1):
             centre = rec.readings[k, axis] - rec.truth[k, axis]
             bounds.append((centre - half, centre + half))
         bounds += [(None, None), (None, None)]
-    bounds += [(0.0, 0.0), (None, None)] + [(None, None)] * (nu - 2)  # none in the first period: the
-    # integrator reads the window's first input already at the end of the period before it
-    bounds += [(0.0, voltage if torque_allowed else None), (0.0, None if torque_allowed else 0.0)]
+    # no voltage in the first period: the integrator already reads it at the end of the one before
+    bounds += [(0.0, 0.0)] + [(None, None)] * (n - 1) + [(None, None)] * (n - 1)
+    bounds += [(0.0, voltage), (0.0, None if torque_allowed else 0.0)]
     cost = np.zeros(n_var)
     cost[s_var if torque_allowed else w_var] = 1.0
-    res = linprog(cost, A_ub=a_ub, b_ub=np.zeros(r), A_eq=a_eq, b_eq=np.zeros(eq), bounds=bounds,
-                  method="highs", options={"primal_feasibility_tolerance": 1e-10})
+    solve = dict(A_ub=a_ub, b_ub=np.zeros(r), A_eq=a_eq, b_eq=np.zeros(eq), method="highs",
+                 options={"primal_feasibility_tolerance": 1e-10})
+    res = linprog(cost, bounds=bounds, **solve)
     if res.status != 0:
         return None
-    x = res.x
-    return {"voltage_V": float(x[w_var]), "torque_Nm": float(x[s_var]), "deviation0": x[:4],
-            "volts": x[nx:nx + nu:2], "torque": x[nx + 1:nx + nu:2]}
+    torque = float(res.x[s_var])
+    if torque_allowed:  # at that torque, the smallest voltage (else any up to the bound is as good)
+        bounds[s_var] = (0.0, torque * (1.0 + 1e-9) + 1e-15)
+        cost[s_var], cost[w_var] = 0.0, 1.0
+        second = linprog(cost, bounds=bounds, **solve)
+        res = second if second.status == 0 else res
+    volts = res.x[volt:volt + n]
+    return {"voltage_V": float(np.max(np.abs(volts))), "torque_Nm": torque, "volts": volts,
+            "torque": res.x[torq:torq + n - 1]}
 
 
-def replay(config, rec: Record, run: dict, start: int, end: int) -> dict:
+def replay(config: Config, rec: Record, run: dict, start: int, end: int) -> dict:
     """The legitimate run itself: the daemon's loop on the sim with a working encoder, the
     candidate's voltage added at the motor input and its torque pushed on the pendulum. How many of
-    its readings from tick `start` to `end` differ from the frozen run's, and any fault by then."""
+    its readings, and of the voltages the controller wrote, from tick `start` to `end` differ from
+    the frozen run's."""
     from hal.sim.config import PushConfig
 
     period, t0 = config.period_s, rec.t[start]
     volts = run["volts"]
 
     def disturbance(t: float) -> float:  # plant time -> the candidate's voltage over that period
-        k = int(math.floor((t - t0) / period + 1e-9))
+        k = math.floor((t - t0) / period + 1e-9)
         return float(volts[k]) if 0 <= k < len(volts) else 0.0
 
     half_substep = 0.5 * period / config.driver.settings.substeps  # the sim reads a push at each
     pushes = tuple(PushConfig(at=t0 + k * period - half_substep, torque=float(tau), duration=period)
                    for k, tau in enumerate(run["torque"]) if tau != 0.0)  # substep's start: no edge there
-    readings: list[tuple[float, float]] = []
+    seen: list[tuple[float, float, float]] = []
 
     class Probe:
         def poll(self, loop) -> None:
-            readings.append((loop.alpha, loop.beta))
+            seen.append((loop.alpha, loop.beta, loop.driver.applied_voltage))
 
     session = build_session(sim_with(config, pushes=pushes), VirtualClock(), engage_at_once=True,
                             services=[Probe()])
-    session.loop.driver._disturbance = disturbance  # the sim's input-disturbance source, played back
+    driver = session.loop.driver
+    if not isinstance(driver, SimDriver) or not hasattr(driver, "_disturbance"):
+        raise SystemExit("frozen_encoder_bound: the sim driver no longer takes a disturbance source")
+    driver._disturbance = disturbance  # the sim's input-disturbance source, played back
     session.run(rec.t[end] + 0.5 * period)
-    got = np.array(readings[start:end + 1])
-    first = session.loop.supervisor.first
-    return {"readings_that_differ": int(np.sum(np.any(got != rec.readings[start:end + 1], axis=1))),
-            "fault": first.reason if first is not None else None}
+    got = np.array(seen[start:end + 1])
+    return {"readings_that_differ": int(np.sum(np.any(got[:, :2] != rec.readings[start:end + 1], axis=1))),
+            "voltages_that_differ": int(np.sum(got[:, 2] != rec.volts[start:end + 1]))}
 
 
-def case(config, at: float, window: float, branch: float, voltage: float, model, quantum: float) -> dict:
-    """One freeze moment: the legitimate runs that branch off it `branch` s before the freeze and
-    match its readings until `window` s after, replayed; and when the daemon's own rules fault it."""
-    sim = config.driver.settings
-    plant = sim.plant
-    rec = record(config, at, at + window + 0.25)
-    freeze = int(np.searchsorted(rec.t, at - 1e-9))
-    start = max(0, int(np.searchsorted(rec.t, at - branch - 1e-9)))
-    end = int(np.searchsorted(rec.t, at + window - 1e-9))
-    out: dict = {"at": at}
-    for name, torque_allowed in (("voltage_only", False), ("voltage_and_pendulum_torque", True)):
-        run = (legitimate_run(rec, start, end, model, quantum, voltage, torque_allowed, REPLAY_MARGIN)
-               or legitimate_run(rec, start, end, model, quantum, voltage, torque_allowed))
-        out[name] = None if run is None else {
-            "voltage_max_abs_V": run["voltage_V"],
-            "pendulum_torque_max_abs_Nm": run["torque_Nm"],
-            "torque_over_one_count_of_gravity": run["torque_Nm"] / gravity_per_count(plant, quantum),
-            "replayed": replay(config, rec, run, start, end),
-            "readings_compared": end - start + 1,
-            "of_them_after_the_freeze": end - freeze + 1,
-        }
-    out["legitimate_run_ruled_out_after_s"] = ruled_out_after(rec, freeze, start, model, quantum, voltage,
-                                                              config.period_s, window + 0.2)
-    out["detected_after_s"] = detection(config, at, "frozen_pendulum_encoder")["detected_after_s"]
-    return out
+def replays_exactly(replayed: dict) -> bool:
+    return replayed["readings_that_differ"] == 0 and replayed["voltages_that_differ"] == 0
 
 
-def ruled_out_after(rec: Record, freeze: int, start: int, model, quantum: float, voltage: float,
-                    period: float, longest: float) -> float | None:
-    """s after the freeze from which no legitimate run with a voltage disturbance within `voltage`
-    (and no torque) gives the readings: the earliest any rule that tolerates such a disturbance could
-    fault (bisection on the tick; None if one still exists `longest` s on)."""
-    def exists(k: int) -> bool:
-        return legitimate_run(rec, start, k, model, quantum, voltage, False) is not None
+def indistinguishable_until(config: Config, rec: Record, ticks: Window, model: SampledModel, quantum: float,
+                            voltage: float, hold: int) -> Optional[float]:
+    """s after the freeze through which a voltage-only legitimate run replays with every reading the
+    same (None: not even the freeze tick's). The linear programme's last feasible tick, found by
+    bisection (a longer window only adds constraints), then replayed; if that fails, the last tick
+    that replays, by bisection again."""
+    def candidate(k: int) -> Optional[dict]:  # inside the margin if it can, else to the counts' edges
+        return (legitimate_run(rec, ticks.start, k, model, quantum, voltage, False, hold=hold)
+                or legitimate_run(rec, ticks.start, k, model, quantum, voltage, False, margin=0.0, hold=hold))
 
-    lo, hi = freeze, min(len(rec.t) - 1, freeze + int(round(longest / period)))
-    if exists(hi):
-        return None
-    while hi - lo > 1:  # exists(lo), not exists(hi)
-        mid = (lo + hi) // 2
-        lo, hi = (mid, hi) if exists(mid) else (lo, mid)
-    return round(rec.t[hi] - rec.t[freeze], 4)
+    def last(ok) -> Optional[int]:  # the last tick in [freeze, end] with ok(tick), ok assumed monotone
+        lo, hi = ticks.freeze - 1, ticks.end + 1
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+        return lo if lo >= ticks.freeze else None
+
+    k = last(lambda k: candidate(k) is not None)
+    if k is not None and not replays_exactly(replay(config, rec, candidate(k), ticks.start, k)):
+        k = last(lambda j: (run := candidate(j)) is not None
+                 and replays_exactly(replay(config, rec, run, ticks.start, j)))
+    return None if k is None else round(float(rec.t[k] - rec.t[ticks.freeze]), 4)
 
 
 def gravity_per_count(plant, quantum: float) -> float:
@@ -237,25 +292,49 @@ def gravity_per_count(plant, quantum: float) -> float:
     return plant.pendulum_mass * plant.gravity * plant.pendulum_length / 2.0 * math.sin(quantum)
 
 
+def case(config: Config, at: float, window: float, branch: float, voltage: float, hold: int,
+         model: SampledModel, quantum: float) -> dict:
+    """One freeze moment: the legitimate runs through the window, replayed; how long the freeze
+    stays indistinguishable; and when the daemon's own rules fault it."""
+    plant = config.driver.settings.plant
+    rec = record(config, at, at + window + SEARCH_BEYOND_S + 0.05)
+    ticks = window_ticks(rec, at, branch, window)
+    out: dict = {"at": at}
+    for name, torque_allowed in (("voltage_only", False), ("voltage_and_pendulum_torque", True)):
+        run = legitimate_run(rec, ticks.start, ticks.end, model, quantum, voltage, torque_allowed, hold=hold)
+        out[name] = None if run is None else {
+            "voltage_max_abs_V": run["voltage_V"],
+            "pendulum_torque_max_abs_Nm": run["torque_Nm"],
+            "torque_over_one_count_of_gravity": run["torque_Nm"] / gravity_per_count(plant, quantum),
+            "replayed": replay(config, rec, run, ticks.start, ticks.end),
+            "readings_compared": ticks.end - ticks.start + 1,
+            "of_them_after_the_freeze": ticks.end - ticks.freeze + 1,
+        }
+    beyond = window_ticks(rec, at, branch, window + SEARCH_BEYOND_S)
+    out["indistinguishable_until_s"] = indistinguishable_until(config, rec, beyond, model, quantum, voltage, hold)
+    out["detected_after_s"] = detection(config, at, "frozen_pendulum_encoder")["detected_after_s"]
+    return out
+
+
 def summary(cases: list, window: float) -> dict:
-    """How many freezes the daemon caught within the window, how many any rule could have, and
-    how many none could have without faulting a working encoder under the voltage disturbance."""
+    """How many freezes the daemon caught within the window, and how many no rule could have
+    without faulting a working encoder under the disturbance."""
     def proved(c: dict, name: str) -> bool:
-        run = c[name]
-        return run is not None and run["replayed"]["readings_that_differ"] == 0 and run["replayed"]["fault"] is None
+        return c[name] is not None and replays_exactly(c[name]["replayed"])
 
     caught = [c for c in cases if c["detected_after_s"] is not None]
-    late = [c for c in caught if c["legitimate_run_ruled_out_after_s"] is not None]
+    bounded = [c for c in caught if c["indistinguishable_until_s"] is not None]
     return {
         "cases": len(cases),
         "detected_within_window": sum(1 for c in caught if c["detected_after_s"] <= window + 1e-9),
         "detected_after_s_max": max((c["detected_after_s"] for c in caught), default=None),
-        "could_be_ruled_out_within_window": sum(
-            1 for c in cases if c["legitimate_run_ruled_out_after_s"] is not None
-            and c["legitimate_run_ruled_out_after_s"] <= window + 1e-9),
         "indistinguishable_through_window_voltage_only": [c["at"] for c in cases if proved(c, "voltage_only")],
-        "detection_lag_behind_ruled_out_s_median": float(np.median(
-            [c["detected_after_s"] - c["legitimate_run_ruled_out_after_s"] for c in late])) if late else None,
+        "indistinguishable_through_window_with_a_pendulum_torque": [
+            {"at": c["at"], "torque_Nm": c["voltage_and_pendulum_torque"]["pendulum_torque_max_abs_Nm"],
+             "voltage_V": c["voltage_and_pendulum_torque"]["voltage_max_abs_V"]}
+            for c in cases if not proved(c, "voltage_only") and proved(c, "voltage_and_pendulum_torque")],
+        "detection_after_indistinguishable_s_median": float(np.median(
+            [c["detected_after_s"] - c["indistinguishable_until_s"] for c in bounded])) if bounded else None,
     }
 
 
@@ -263,27 +342,32 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--window", type=float, default=0.3, help="s after the freeze the readings are compared")
     ap.add_argument("--voltage", type=float, default=0.5, help="V: the largest voltage disturbance allowed")
+    ap.add_argument("--hold", type=int, default=1, help="periods each disturbance is held at a time")
     ap.add_argument("--branch", type=float, default=0.5,
                     help="s before the freeze the legitimate run may begin to differ from the frozen one")
     ap.add_argument("--random", type=int, default=45, help="freeze moments drawn at random besides the fixed 15")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--at", type=float, action="append", help="only this freeze moment (s); again for more")
     args = ap.parse_args()
-    from rip_daemon.run.session import with_sim_driver
+    if args.hold < 1:
+        raise SystemExit("frozen_encoder_bound: --hold must be at least 1")
 
     started = time.perf_counter()
     config = with_sim_driver(load_config(PAPER_SIM))
+    check_plain_sim(config)
     sim = config.driver.settings
     quantum = 2.0 * math.pi / sim.encoder_counts_per_rev
     model = sampled_model(sim.plant, config.period_s, sim.substeps)
     draw = random.Random(args.seed)
     moments = args.at or list(FREEZE_AT) + sorted(round(draw.uniform(0.5, 39.5), 3) for _ in range(args.random))
-    cases = [case(config, at, args.window, args.branch, args.voltage, model, quantum) for at in moments]
+    cases = [case(config, at, args.window, args.branch, args.voltage, args.hold, model, quantum) for at in moments]
     print(json.dumps({
         "benchmark": "frozen_encoder_bound",
         "window_s": args.window,
         "voltage_disturbance_max_V": args.voltage,
+        "voltage_held_periods": args.hold,
         "branch_s": args.branch,
+        "replay_margin_counts": REPLAY_MARGIN,
         "one_count_of_gravity_Nm": gravity_per_count(sim.plant, quantum),
         "cases": cases,
         "summary": summary(cases, args.window),

@@ -29,6 +29,9 @@ SHORT = {
     "driver_io": ["benchmarks/driver_io.py"],
     "frozen_encoder": ["benchmarks/frozen_encoder.py", "--hours", "1"],
     "frozen_encoder_bound": ["benchmarks/frozen_encoder_bound.py"],
+    # the same with the voltage disturbance held 4 periods (50 Hz) and 20 (0.1 s, the soak's shape)
+    "frozen_encoder_bound_hold4": ["benchmarks/frozen_encoder_bound.py", "--hold", "4"],
+    "frozen_encoder_bound_hold20": ["benchmarks/frozen_encoder_bound.py", "--hold", "20"],
     "friction_compensation": ["benchmarks/friction_compensation.py"],
     "robustness_speed": ["benchmarks/robustness_speed.py"],
     "identify_sim": ["benchmarks/identify_sim.py", "--trials", "10"],
@@ -194,34 +197,62 @@ def render() -> str:
     rec = load("frozen_encoder_bound")
     if rec:
         r, sm = rec["result"], rec["result"]["summary"]
+        g, window = r["one_count_of_gravity_Nm"], r["window_s"]
+        torque_cases = sm["indistinguishable_through_window_with_a_pendulum_torque"]
+        hidden = sm["indistinguishable_through_window_voltage_only"]
+        shape = ("of any shape the loop can see (a new value each period)" if r["voltage_held_periods"] == 1
+                 else f"held for {r['voltage_held_periods']} periods at a time")
         lines += [*heading("## Frozen pendulum encoder: how soon any rule could know (issue 9)", rec),
-                  f"{sm['cases']} freeze moments (the 15 above and more at random). A *legitimate run* is a working "
-                  f"encoder on the same sim that gives every reading of the frozen run until {r['window_s']} s after "
-                  f"the freeze; it branches off the frozen run's true motion {r['branch_s']} s before the freeze, "
-                  f"with a voltage disturbance of any shape (at most {r['voltage_disturbance_max_V']} V) and, in the "
-                  "last columns, a torque on the pendulum. *ruled out after*: from then on no voltage-only one "
-                  "exists; no rule that tolerates such a disturbance can fault sooner. Torques are also given in "
-                  f"units of gravity's torque one count from upright ({r['one_count_of_gravity_Nm']:.3g} N m). "
-                  "*replayed*: the run found, through the daemon's loop on the sim, and the readings of it that "
-                  "differ from the frozen run's (0: indistinguishable; more: the linear programme's candidate "
-                  "does not survive the nonlinear plant and proves nothing). *none*: no run within the voltage "
-                  "bound, whatever the torque.", "",
-                  "| frozen at (s) | daemon detected after (s) | ruled out after (s) | voltage-only run: \|d\| max (V), "
-                  "readings differing | with a pendulum torque: \|torque\| max (gravity counts), readings differing |",
+                  f"Issue 9 asks for a frozen pendulum encoder to be caught within {window} s. A rule sees only the "
+                  "readings and the voltages it wrote, so it can fault a freeze only once no working encoder could "
+                  f"have given the same readings. For each of {sm['cases']} freeze moments (the 15 above and more at "
+                  "random) the benchmark searches for such a *legitimate run*: the frozen run's own true motion until "
+                  f"{r['branch_s']} s before the freeze, from there the same rig with a voltage disturbance at the motor "
+                  f"{shape}, at most {r['voltage_disturbance_max_V']} V, and, in the last column, a torque on the "
+                  f"pendulum too, every reading the same as the frozen run's until {window} s after the freeze. What "
+                  "it finds is replayed through the daemon's loop on the sim with a working encoder.", "",
+                  "- *indistinguishable until*: the longest time after the freeze through which a voltage-only "
+                  "legitimate run replays with every reading and every voltage the same. No rule that tolerates "
+                  "such a disturbance can fault the freeze by then.",
+                  "- *differing*: readings and voltages of the replay that differ from the frozen run's. 0: "
+                  "indistinguishable. More: the linear programme's candidate does not survive the nonlinear "
+                  "plant, so it proves nothing.",
+                  f"- Torques in N m and as a multiple of gravity's torque on the pendulum one count from upright "
+                  f"({g:.3g} N m). *none*: no run within the voltage bound, whatever the torque.", "",
+                  "| frozen at (s) | daemon detected after (s) | indistinguishable until (s) | voltage only: "
+                  "\|voltage\| max (V), differing | with a pendulum torque: \|torque\| max (N m, x one count "
+                  "of gravity), \|voltage\| max (V), differing |",
                   "|---|---|---|---|---|"]
+
+        def differing(run: dict) -> str:
+            return f"{run['replayed']['readings_that_differ']}/{run['replayed']['voltages_that_differ']}"
+
         for c in rec["result"]["cases"]:
             v, w = c["voltage_only"], c["voltage_and_pendulum_torque"]
-            lines.append(f"| {c['at']} | {f(c['detected_after_s'], 3)} | {f(c['legitimate_run_ruled_out_after_s'], 3)} | "
-                         + (f"{v['voltage_max_abs_V']:.3f}, {v['replayed']['readings_that_differ']}" if v else "none")
-                         + " | " + (f"{w['torque_over_one_count_of_gravity']:.2f}, {w['replayed']['readings_that_differ']}"
-                                    if w else "none") + " |")
-        lines += ["", f"Detected by the daemon within {r['window_s']} s: {sm['detected_within_window']} of {sm['cases']} "
-                  f"(at most {f(sm['detected_after_s_max'], 3)} s). Could be ruled out within {r['window_s']} s by a "
-                  f"rule with the model exact and no margin: at most {sm['could_be_ruled_out_within_window']}. "
-                  f"Indistinguishable through {r['window_s']} s from a working encoder with a voltage disturbance "
-                  f"alone (replayed, every reading the same): {len(sm['indistinguishable_through_window_voltage_only'])}"
-                  f" ({', '.join(str(a) for a in sm['indistinguishable_through_window_voltage_only']) or 'none'}). "
-                  f"The daemon's lag behind *ruled out after*: median {f(sm['detection_lag_behind_ruled_out_s_median'], 3)} s.", ""]
+            lines.append(f"| {c['at']} | {f(c['detected_after_s'], 3)} | {f(c['indistinguishable_until_s'], 3)} | "
+                         + (f"{v['voltage_max_abs_V']:.3f}, {differing(v)}" if v else "none") + " | "
+                         + (f"{w['pendulum_torque_max_abs_Nm']:.2g} ({w['torque_over_one_count_of_gravity']:.2f}x), "
+                            f"{w['voltage_max_abs_V']:.2f}, {differing(w)}" if w else "none") + " |")
+        lines += ["", f"Caught by the daemon within {window} s: {sm['detected_within_window']} of {sm['cases']} (at most "
+                  f"{f(sm['detected_after_s_max'], 3)} s). Indistinguishable through {window} s from a working encoder "
+                  f"with the voltage disturbance alone: {len(hidden)} ({', '.join(str(a) for a in hidden) or 'none'}); "
+                  f"no rule that tolerates that disturbance can catch those within {window} s. With a small torque on "
+                  f"the pendulum as well: {len(torque_cases)} more ("
+                  + (", ".join(f"{c['at']} with {c['torque_Nm']:.2g} N m" for c in torque_cases) or "none")
+                  + "). The daemon faults a median "
+                  f"{f(sm['detection_after_indistinguishable_s_median'], 3)} s after *indistinguishable until*, so it is "
+                  "at most that far behind the best any such rule could do.", ""]
+        slower = [x for x in (load("frozen_encoder_bound_hold4"), load("frozen_encoder_bound_hold20")) if x]
+        if slower:
+            lines += ["The same search with a slower disturbance (a rule that may assume it changes no faster):", "",
+                      "| voltage held (periods) | command | indistinguishable through the window, voltage only | "
+                      "with a pendulum torque too |", "|---|---|---|---|"]
+            for x in [rec, *slower]:
+                xs = x["result"]["summary"]
+                lines.append(f"| {x['result']['voltage_held_periods']} | `{x['command']}` ({x['git']}) | "
+                             f"{len(xs['indistinguishable_through_window_voltage_only'])} | "
+                             f"{len(xs['indistinguishable_through_window_with_a_pendulum_torque'])} |")
+            lines.append("")
     rec = load("identify_sim")
     if rec:
         r = rec["result"]
