@@ -245,7 +245,7 @@ def render() -> str:
         slower = [x for x in (load("frozen_encoder_bound_hold4"), load("frozen_encoder_bound_hold20")) if x]
         if slower:
             lines += ["The same search with a slower disturbance (a rule that may assume it changes no faster):", "",
-                      "| voltage held (periods) | command | indistinguishable through the window, voltage only | "
+                      "| disturbances held (periods) | command | indistinguishable through the window, voltage only | "
                       "with a pendulum torque too |", "|---|---|---|---|"]
             for x in [rec, *slower]:
                 xs = x["result"]["summary"]
