@@ -19,10 +19,12 @@ no rule can fault the frozen run there without faulting that working rig too.
 
 Per moment: `voltage_only`, the legitimate run with the smallest voltage that keeps every reading
 through `--window` (0.3 s) after the freeze; `voltage_and_pendulum_torque`, the smallest torque
-with the voltage within its bound (then the smallest voltage at that torque); and
-`indistinguishable_until_s`, the longest time after the freeze through which a voltage-only run
-replays with every reading the same: no rule that tolerates such a disturbance can fault the
-freeze by then. Beside them, when the daemon's own rules fault it.
+with the voltage within its bound (then the smallest voltage at that torque); each replayed with
+the frozen-encoder rules out of reach, and, where it matches, again with them armed (a fault then
+would be a false trip on a working rig). `indistinguishable_until_s`: a time after the freeze
+through which a voltage-only run was found that replays with everything the same, so no rule that
+tolerates such a disturbance can fault the freeze by then (a lower bound: the search does not try
+every tick). Beside them, when the daemon's own rules fault the freeze.
 
 Prints one JSON object.
 
@@ -98,22 +100,33 @@ def window_ticks(rec: Record, at: float, branch: float, window: float) -> Window
 
 def check_plain_sim(config: Config) -> None:
     """The replay swaps in its own disturbance and compares exact readings: it needs a sim with no
-    disturbance, noise, delay, zero offset, friction or amplifier of its own."""
+    disturbance, noise, delay, zero offset, friction, amplifier, pushes or faults of its own."""
     sim = config.driver.settings
     extras = {"disturbance": sim.disturbance, "noise_std": sim.noise_std, "delay_ticks": sim.delay_ticks,
               "pendulum_offset": sim.pendulum_offset, "friction": sim.friction, "amplifier": sim.amplifier,
-              "pushes": sim.pushes}
+              "pushes": sim.pushes, "faults": sim.faults}
     present = [k for k, v in extras.items() if v]
     if present:
         raise SystemExit(f"frozen_encoder_bound: the sim must be plain; this one sets {', '.join(present)}")
+
+
+def out_of_reach(config: Config) -> Config:
+    """The config with the frozen-encoder rules unable to fire: the frozen run goes on past its
+    detection, and a replay shows what the rig did, not what a fault made of it."""
+    return dataclasses.replace(config, limits=dataclasses.replace(
+        config.limits, frozen_residual=1e9, frozen_time=1e9))
+
+
+def daemon_faults(config: Config, rec: Record, run: dict, start: int, end: int) -> Optional[str]:
+    """The first fault the daemon's own rules raise on the legitimate run by tick `end`, if any (a
+    false trip on a working rig)."""
+    return replay(config, rec, run, start, end, rules=True)["fault"]
 
 
 def record(config: Config, at: float, until: float) -> Record:
     """The frozen run with the frozen-encoder rules out of reach, so it goes on past detection."""
     from hal.sim.config import FaultConfig
 
-    lax = dataclasses.replace(config, limits=dataclasses.replace(
-        config.limits, frozen_residual=1e9, frozen_time=1e9))
     rows: list[tuple] = []
 
     class Probe:
@@ -121,7 +134,7 @@ def record(config: Config, at: float, until: float) -> Record:
             drv = loop.driver
             rows.append((loop.t, loop.alpha, loop.beta, drv.applied_voltage, *drv.ground_truth()))
 
-    cfg = sim_with(lax, faults=(FaultConfig(at=at, kind="frozen_pendulum_encoder"),))
+    cfg = sim_with(out_of_reach(config), faults=(FaultConfig(at=at, kind="frozen_pendulum_encoder"),))
     build_session(cfg, VirtualClock(), engage_at_once=True, services=[Probe()]).run(until)
     a = np.array(rows, dtype=float)
     return Record(t=a[:, 0], readings=a[:, 1:3], volts=a[:, 3], truth=a[:, 4:8])
@@ -177,9 +190,11 @@ def legitimate_run(rec: Record, start: int, end: int, model: SampledModel, quant
             put(eq, volt + k + 1, -model.g_next[i])
             put(eq, torq + k, -model.g_torque[i])
             eq += 1
-    for first, count in ((volt, n), (torq, n - 1)):  # each disturbance held `hold` periods from the branch
-        for k in range(1, count):
-            if k % hold:
+    # each disturbance held `hold` periods at a time: the torque from the branch, the voltage from the
+    # period after it (the first period's voltage is pinned to 0 below)
+    for first, count, block_start in ((volt, n, 1), (torq, n - 1, 0)):
+        for k in range(block_start + 1, count):
+            if (k - block_start) % hold:
                 put(eq, first + k, 1.0)
                 put(eq, first + k - 1, -1.0)
                 eq += 1
@@ -211,24 +226,31 @@ def legitimate_run(rec: Record, start: int, end: int, model: SampledModel, quant
     solve = dict(A_ub=a_ub, b_ub=np.zeros(r), A_eq=a_eq, b_eq=np.zeros(eq), method="highs",
                  options={"primal_feasibility_tolerance": 1e-10})
     res = linprog(cost, bounds=bounds, **solve)
-    if res.status != 0:
+    if res.status == 2:  # infeasible: no such run
         return None
+    solved(res)
     torque = float(res.x[s_var])
     if torque_allowed:  # at that torque, the smallest voltage (else any up to the bound is as good)
         bounds[s_var] = (0.0, torque * (1.0 + 1e-9) + 1e-15)
         cost[s_var], cost[w_var] = 0.0, 1.0
-        second = linprog(cost, bounds=bounds, **solve)
-        res = second if second.status == 0 else res
+        res = solved(linprog(cost, bounds=bounds, **solve))
     volts = res.x[volt:volt + n]
     return {"voltage_V": float(np.max(np.abs(volts))), "torque_Nm": torque, "volts": volts,
             "torque": res.x[torq:torq + n - 1]}
 
 
-def replay(config: Config, rec: Record, run: dict, start: int, end: int) -> dict:
+def solved(res):
+    """The solver's answer, or stop: a limit reached or numerical trouble is no answer either way."""
+    if res.status != 0:
+        raise SystemExit(f"frozen_encoder_bound: the linear programme failed: {res.message}")
+    return res
+
+
+def replay(config: Config, rec: Record, run: dict, start: int, end: int, rules: bool = False) -> dict:
     """The legitimate run itself: the daemon's loop on the sim with a working encoder, the
     candidate's voltage added at the motor input and its torque pushed on the pendulum. How many of
     its readings, and of the voltages the controller wrote, from tick `start` to `end` differ from
-    the frozen run's."""
+    the frozen run's; with `rules`, the frozen-encoder rules armed as configured, and any fault."""
     from hal.sim.config import PushConfig
 
     period, t0 = config.period_s, rec.t[start]
@@ -247,16 +269,20 @@ def replay(config: Config, rec: Record, run: dict, start: int, end: int) -> dict
         def poll(self, loop) -> None:
             seen.append((loop.alpha, loop.beta, loop.driver.applied_voltage))
 
-    session = build_session(sim_with(config, pushes=pushes), VirtualClock(), engage_at_once=True,
-                            services=[Probe()])
+    session = build_session(sim_with(config if rules else out_of_reach(config), pushes=pushes), VirtualClock(),
+                            engage_at_once=True, services=[Probe()])
     driver = session.loop.driver
     if not isinstance(driver, SimDriver) or not hasattr(driver, "_disturbance"):
         raise SystemExit("frozen_encoder_bound: the sim driver no longer takes a disturbance source")
     driver._disturbance = disturbance  # the sim's input-disturbance source, played back
     session.run(rec.t[end] + 0.5 * period)
     got = np.array(seen[start:end + 1])
-    return {"readings_that_differ": int(np.sum(np.any(got[:, :2] != rec.readings[start:end + 1], axis=1))),
-            "voltages_that_differ": int(np.sum(got[:, 2] != rec.volts[start:end + 1]))}
+    out = {"readings_that_differ": int(np.sum(np.any(got[:, :2] != rec.readings[start:end + 1], axis=1))),
+           "voltages_that_differ": int(np.sum(got[:, 2] != rec.volts[start:end + 1]))}
+    if rules:
+        first = session.loop.supervisor.first
+        out["fault"] = first.reason if first is not None else None
+    return out
 
 
 def replays_exactly(replayed: dict) -> bool:
@@ -265,25 +291,35 @@ def replays_exactly(replayed: dict) -> bool:
 
 def indistinguishable_until(config: Config, rec: Record, ticks: Window, model: SampledModel, quantum: float,
                             voltage: float, hold: int) -> Optional[float]:
-    """s after the freeze through which a voltage-only legitimate run replays with every reading the
-    same (None: not even the freeze tick's). The linear programme's last feasible tick, found by
-    bisection (a longer window only adds constraints), then replayed; if that fails, the last tick
-    that replays, by bisection again."""
-    def candidate(k: int) -> Optional[dict]:  # inside the margin if it can, else to the counts' edges
-        return (legitimate_run(rec, ticks.start, k, model, quantum, voltage, False, hold=hold)
-                or legitimate_run(rec, ticks.start, k, model, quantum, voltage, False, margin=0.0, hold=hold))
+    """s after the freeze through which a voltage-only legitimate run was found that replays with
+    everything the same (None: none found, not even at the freeze tick). A lower bound on how long
+    the freeze stays indistinguishable: the linear programme's last feasible tick, by bisection (a
+    longer window only adds constraints), replayed; if that replay fails, a tick below it whose
+    replay holds, by bisection again (whether a replay holds is not monotone, so a later tick may
+    also hold: the search does not try them all)."""
+    found: dict[int, Optional[dict]] = {}
 
-    def last(ok) -> Optional[int]:  # the last tick in [freeze, end] with ok(tick), ok assumed monotone
-        lo, hi = ticks.freeze - 1, ticks.end + 1
+    def candidate(k: int) -> Optional[dict]:  # inside the margin if it can, else to the counts' edges
+        if k not in found:
+            found[k] = (legitimate_run(rec, ticks.start, k, model, quantum, voltage, False, hold=hold)
+                        or legitimate_run(rec, ticks.start, k, model, quantum, voltage, False, margin=0.0,
+                                          hold=hold))
+        return found[k]
+
+    def last(ok, top: int) -> Optional[int]:  # the last tick in [freeze, top] with ok(tick), by bisection
+        lo, hi = ticks.freeze - 1, top + 1
         while hi - lo > 1:
             mid = (lo + hi) // 2
             lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-        return lo if lo >= ticks.freeze else None
+        return lo if lo >= ticks.freeze else None  # lo only ever moves to a tick where ok held
 
-    k = last(lambda k: candidate(k) is not None)
-    if k is not None and not replays_exactly(replay(config, rec, candidate(k), ticks.start, k)):
-        k = last(lambda j: (run := candidate(j)) is not None
-                 and replays_exactly(replay(config, rec, run, ticks.start, j)))
+    def holds(k: int) -> bool:
+        run = candidate(k)
+        return run is not None and replays_exactly(replay(config, rec, run, ticks.start, k))
+
+    k = last(lambda j: candidate(j) is not None, ticks.end)
+    if k is not None and not holds(k):
+        k = last(holds, k - 1)
     return None if k is None else round(float(rec.t[k] - rec.t[ticks.freeze]), 4)
 
 
@@ -302,13 +338,20 @@ def case(config: Config, at: float, window: float, branch: float, voltage: float
     out: dict = {"at": at}
     for name, torque_allowed in (("voltage_only", False), ("voltage_and_pendulum_torque", True)):
         run = legitimate_run(rec, ticks.start, ticks.end, model, quantum, voltage, torque_allowed, hold=hold)
-        out[name] = None if run is None else {
+        if run is None:
+            out[name] = None
+            continue
+        replayed = replay(config, rec, run, ticks.start, ticks.end)
+        out[name] = {
             "voltage_max_abs_V": run["voltage_V"],
             "pendulum_torque_max_abs_Nm": run["torque_Nm"],
             "torque_over_one_count_of_gravity": run["torque_Nm"] / gravity_per_count(plant, quantum),
-            "replayed": replay(config, rec, run, ticks.start, ticks.end),
+            "replayed": replayed,
             "readings_compared": ticks.end - ticks.start + 1,
-            "of_them_after_the_freeze": ticks.end - ticks.freeze + 1,
+            "of_them_after_the_freeze": ticks.end - ticks.freeze,
+            # the working rig under the daemon's own rules: a fault here would be a false trip
+            "daemon_fault_on_the_working_rig": (daemon_faults(config, rec, run, ticks.start, ticks.end)
+                                                if replays_exactly(replayed) else None),
         }
     beyond = window_ticks(rec, at, branch, window + SEARCH_BEYOND_S)
     out["indistinguishable_until_s"] = indistinguishable_until(config, rec, beyond, model, quantum, voltage, hold)
@@ -333,8 +376,14 @@ def summary(cases: list, window: float) -> dict:
             {"at": c["at"], "torque_Nm": c["voltage_and_pendulum_torque"]["pendulum_torque_max_abs_Nm"],
              "voltage_V": c["voltage_and_pendulum_torque"]["voltage_max_abs_V"]}
             for c in cases if not proved(c, "voltage_only") and proved(c, "voltage_and_pendulum_torque")],
+        "daemon_faults_on_the_working_rigs": [
+            {"at": c["at"], "search": name, "fault": c[name]["daemon_fault_on_the_working_rig"]}
+            for c in cases for name in ("voltage_only", "voltage_and_pendulum_torque")
+            if c[name] is not None and c[name]["daemon_fault_on_the_working_rig"] is not None],
         "detection_after_indistinguishable_s_median": float(np.median(
             [c["detected_after_s"] - c["indistinguishable_until_s"] for c in bounded])) if bounded else None,
+        "detection_after_indistinguishable_s_max": max(
+            (c["detected_after_s"] - c["indistinguishable_until_s"] for c in bounded), default=None),
     }
 
 

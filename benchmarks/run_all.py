@@ -211,17 +211,18 @@ def render() -> str:
                   f"{shape}, at most {r['voltage_disturbance_max_V']} V, and, in the last column, a torque on the "
                   f"pendulum too, every reading the same as the frozen run's until {window} s after the freeze. What "
                   "it finds is replayed through the daemon's loop on the sim with a working encoder.", "",
-                  "- *indistinguishable until*: the longest time after the freeze through which a voltage-only "
-                  "legitimate run replays with every reading and every voltage the same. No rule that tolerates "
-                  "such a disturbance can fault the freeze by then.",
+                  "- *indistinguishable until*: a time after the freeze through which a voltage-only legitimate "
+                  "run was found that replays with every reading and every voltage the same, so no rule that "
+                  "tolerates such a disturbance can fault the freeze by then (a lower bound: the search does "
+                  "not try every tick).",
                   "- *differing*: readings and voltages of the replay that differ from the frozen run's. 0: "
                   "indistinguishable. More: the linear programme's candidate does not survive the nonlinear "
                   "plant, so it proves nothing.",
                   f"- Torques in N m and as a multiple of gravity's torque on the pendulum one count from upright "
                   f"({g:.3g} N m). *none*: no run within the voltage bound, whatever the torque.", "",
                   "| frozen at (s) | daemon detected after (s) | indistinguishable until (s) | voltage only: "
-                  "\|voltage\| max (V), differing | with a pendulum torque: \|torque\| max (N m, x one count "
-                  "of gravity), \|voltage\| max (V), differing |",
+                  "\\|voltage\\| max (V), differing | with a pendulum torque: \\|torque\\| max (N m, x one count "
+                  "of gravity), \\|voltage\\| max (V), differing |",
                   "|---|---|---|---|---|"]
 
         def differing(run: dict) -> str:
@@ -231,17 +232,21 @@ def render() -> str:
             v, w = c["voltage_only"], c["voltage_and_pendulum_torque"]
             lines.append(f"| {c['at']} | {f(c['detected_after_s'], 3)} | {f(c['indistinguishable_until_s'], 3)} | "
                          + (f"{v['voltage_max_abs_V']:.3f}, {differing(v)}" if v else "none") + " | "
-                         + (f"{w['pendulum_torque_max_abs_Nm']:.2g} ({w['torque_over_one_count_of_gravity']:.2f}x), "
+                         + (f"{w['pendulum_torque_max_abs_Nm']:.2e} ({w['torque_over_one_count_of_gravity']:.2f}x), "
                             f"{w['voltage_max_abs_V']:.2f}, {differing(w)}" if w else "none") + " |")
         lines += ["", f"Caught by the daemon within {window} s: {sm['detected_within_window']} of {sm['cases']} (at most "
                   f"{f(sm['detected_after_s_max'], 3)} s). Indistinguishable through {window} s from a working encoder "
                   f"with the voltage disturbance alone: {len(hidden)} ({', '.join(str(a) for a in hidden) or 'none'}); "
                   f"no rule that tolerates that disturbance can catch those within {window} s. With a small torque on "
                   f"the pendulum as well: {len(torque_cases)} more ("
-                  + (", ".join(f"{c['at']} with {c['torque_Nm']:.2g} N m" for c in torque_cases) or "none")
-                  + "). The daemon faults a median "
-                  f"{f(sm['detection_after_indistinguishable_s_median'], 3)} s after *indistinguishable until*, so it is "
-                  "at most that far behind the best any such rule could do.", ""]
+                  + (", ".join(f"{c['at']} with {c['torque_Nm']:.2e} N m" for c in torque_cases) or "none")
+                  + "). The daemon faults a freeze a median "
+                  f"{f(sm['detection_after_indistinguishable_s_median'], 3)} s (at most "
+                  f"{f(sm['detection_after_indistinguishable_s_max'], 3)} s) after *indistinguishable until*: at each "
+                  "moment it is at most that far behind an ideal rule that tolerates these disturbances. The "
+                  "daemon's own rules on the working rigs found: "
+                  + (", ".join(f"{x['at']} ({x['search']}): {x['fault']}" for x in sm["daemon_faults_on_the_working_rigs"])
+                     or "no fault") + ".", ""]
         slower = [x for x in (load("frozen_encoder_bound_hold4"), load("frozen_encoder_bound_hold20")) if x]
         if slower:
             lines += ["The same search with a slower disturbance (a rule that may assume it changes no faster):", "",

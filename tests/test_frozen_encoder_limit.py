@@ -34,9 +34,15 @@ def frozen_run(config, at: float):
     return rec, bound.window_ticks(rec, at, BRANCH_S, WINDOW_S)
 
 
-def test_a_working_encoder_with_a_small_voltage_disturbance_reads_what_the_frozen_one_did(paper):
+@pytest.fixture(scope="module")
+def still_freeze(paper):
+    """The freeze at 15.05 s, with the pendulum nearly at rest (docs/design.md)."""
+    return frozen_run(paper[0], 15.05)
+
+
+def test_a_working_encoder_with_a_small_voltage_disturbance_reads_what_the_frozen_one_did(paper, still_freeze):
     config, quantum, model = paper
-    rec, ticks = frozen_run(config, 15.05)  # a freeze with the pendulum nearly at rest (docs/design.md)
+    rec, ticks = still_freeze
     frozen_reading = rec.readings[ticks.freeze, 1]
     assert np.all(rec.readings[ticks.freeze:ticks.end + 1, 1] == frozen_reading)
     assert abs(rec.truth[ticks.end, 1] - frozen_reading) > 3 * quantum  # the real pendulum has gone on
@@ -49,6 +55,59 @@ def test_a_working_encoder_with_a_small_voltage_disturbance_reads_what_the_froze
     # the bound holds: below the voltage that run needs, none exists
     assert bound.legitimate_run(rec, ticks.start, ticks.end, model, quantum, 0.5 * run["voltage_V"],
                                 torque_allowed=False) is None
+    # and with the daemon's rules armed that working rig is not faulted within the window
+    assert bound.daemon_faults(config, rec, run, ticks.start, ticks.end) is None
+
+
+def test_the_torque_search_spends_no_more_voltage_than_it_needs(paper, still_freeze):
+    config, quantum, model = paper
+    rec, ticks = still_freeze
+    alone = bound.legitimate_run(rec, ticks.start, ticks.end, model, quantum, 0.5, torque_allowed=False)
+    both = bound.legitimate_run(rec, ticks.start, ticks.end, model, quantum, 0.5, torque_allowed=True)
+    assert both["torque_Nm"] == pytest.approx(0.0, abs=1e-12)  # no torque needed here
+    assert both["voltage_V"] == pytest.approx(alone["voltage_V"], rel=1e-6)  # not the 0.5 V allowed
+
+
+def test_a_disturbance_held_for_longer_really_is_held(paper, still_freeze):
+    config, quantum, model = paper
+    rec, ticks = still_freeze
+    hold = 4
+    run = bound.legitimate_run(rec, ticks.start, ticks.end, model, quantum, 0.5, torque_allowed=True, hold=hold)
+    assert run is not None
+    volts, torque = run["volts"], run["torque"]
+    assert volts[0] == 0.0  # the first period is left alone
+    for k in range(1, len(volts)):  # blocks of `hold` periods from the period after the branch
+        if (k - 1) % hold:
+            assert volts[k] == volts[k - 1]
+    for k in range(1, len(torque)):
+        if k % hold:
+            assert torque[k] == torque[k - 1]
+    # a slower disturbance cannot hide this freeze with the voltage alone, only with a torque too
+    assert bound.legitimate_run(rec, ticks.start, ticks.end, model, quantum, 0.5, torque_allowed=False,
+                                hold=hold) is None
+    assert run["torque_Nm"] > 0.0
+
+
+def test_the_freeze_stays_indistinguishable_past_the_window_by_a_replayed_run(paper, still_freeze):
+    config, quantum, model = paper
+    rec, _ = still_freeze
+    rec = bound.record(config, 15.05, 15.05 + WINDOW_S + bound.SEARCH_BEYOND_S + 0.05)
+    ticks = bound.window_ticks(rec, 15.05, BRANCH_S, WINDOW_S + bound.SEARCH_BEYOND_S)
+    until = bound.indistinguishable_until(config, rec, ticks, model, quantum, 0.5, 1)
+    assert until is not None and WINDOW_S <= until < bound.SEARCH_BEYOND_S + WINDOW_S
+    # and slower disturbances hide it for less long
+    slow = bound.indistinguishable_until(config, rec, ticks, model, quantum, 0.5, 20)
+    assert slow is None or slow < until
+
+
+def test_the_benchmark_refuses_a_sim_it_cannot_replay_exactly(paper):
+    import dataclasses
+
+    config = paper[0]
+    noisy = dataclasses.replace(config, driver=dataclasses.replace(config.driver, sections={
+        "sim": dataclasses.replace(config.driver.settings, noise_std=0.001)}))
+    with pytest.raises(SystemExit, match="noise_std"):
+        bound.check_plain_sim(noisy)
 
 
 def test_a_small_torque_on_the_pendulum_hides_a_freeze_the_voltage_alone_cannot(paper):
