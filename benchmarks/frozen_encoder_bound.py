@@ -223,27 +223,39 @@ def legitimate_run(rec: Record, start: int, end: int, model: SampledModel, quant
     bounds += [(0.0, voltage), (0.0, None if torque_allowed else 0.0)]
     cost = np.zeros(n_var)
     cost[s_var if torque_allowed else w_var] = 1.0
-    solve = dict(A_ub=a_ub, b_ub=np.zeros(r), A_eq=a_eq, b_eq=np.zeros(eq), method="highs",
-                 options={"primal_feasibility_tolerance": 1e-10})
-    res = linprog(cost, bounds=bounds, **solve)
-    if res.status == 2:  # infeasible: no such run
+    def solve(c: np.ndarray, b: list) -> Optional[object]:
+        return solved(lambda method: linprog(c, A_ub=a_ub, b_ub=np.zeros(r), A_eq=a_eq, b_eq=np.zeros(eq),
+                                             bounds=b, method=method,
+                                             options={"primal_feasibility_tolerance": 1e-10}))
+    res = solve(cost, bounds)
+    if res is None:
         return None
-    solved(res)
     torque = float(res.x[s_var])
     if torque_allowed:  # at that torque, the smallest voltage (else any up to the bound is as good)
         bounds[s_var] = (0.0, torque * (1.0 + 1e-9) + 1e-15)
         cost[s_var], cost[w_var] = 0.0, 1.0
-        res = solved(linprog(cost, bounds=bounds, **solve))
+        res = solve(cost, bounds) or res
     volts = res.x[volt:volt + n]
     return {"voltage_V": float(np.max(np.abs(volts))), "torque_Nm": torque, "volts": volts,
             "torque": res.x[torq:torq + n - 1]}
 
 
-def solved(res):
-    """The solver's answer, or stop: a limit reached or numerical trouble is no answer either way."""
-    if res.status != 0:
-        raise SystemExit(f"frozen_encoder_bound: the linear programme failed: {res.message}")
-    return res
+UNSOLVED: list[str] = []  # programmes no method could settle (each counted as "no run found")
+
+
+def solved(attempt) -> Optional[object]:
+    """The optimum, or None when the programme is infeasible (no such run). When HiGHS can settle
+    neither way (numerical trouble near the edge of feasibility), its other methods are tried; a
+    programme none settles counts as no run found, which can only make every figure here more
+    cautious, and is listed in the output."""
+    for method in ("highs", "highs-ipm", "highs-ds"):
+        res = attempt(method)
+        if res.status == 0:
+            return res
+        if res.status == 2:
+            return None
+    UNSOLVED.append(res.message)
+    return None
 
 
 def replay(config: Config, rec: Record, run: dict, start: int, end: int, rules: bool = False) -> dict:
@@ -420,6 +432,7 @@ def main() -> None:
         "one_count_of_gravity_Nm": gravity_per_count(sim.plant, quantum),
         "cases": cases,
         "summary": summary(cases, args.window),
+        "programmes_unsettled": len(UNSOLVED),
         "wall_s": round(time.perf_counter() - started, 1),
     }, indent=2))
 
