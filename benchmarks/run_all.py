@@ -244,19 +244,21 @@ def render() -> str:
                   f"{f(sm['detection_after_indistinguishable_s_median'], 3)} s (at most "
                   f"{f(sm['detection_after_indistinguishable_s_max'], 3)} s) after *indistinguishable until*: at each "
                   "moment it is at most that far behind an ideal rule that tolerates these disturbances. The "
-                  "daemon's own rules on the working rigs found: "
+                  "daemon's own rules, run on those working rigs, fault (a false trip there): "
                   + (", ".join(f"{x['at']} ({x['search']}): {x['fault']}" for x in sm["daemon_faults_on_the_working_rigs"])
                      or "no fault") + ".", ""]
         slower = [x for x in (load("frozen_encoder_bound_hold4"), load("frozen_encoder_bound_hold20")) if x]
         if slower:
             lines += ["The same search with a slower disturbance (a rule that may assume it changes no faster):", "",
                       "| disturbances held (periods) | command | indistinguishable through the window, voltage only | "
-                      "with a pendulum torque too |", "|---|---|---|---|"]
+                      "with a pendulum torque too | programmes the solver could not settle (counted as no run) |",
+                      "|---|---|---|---|---|"]
             for x in [rec, *slower]:
                 xs = x["result"]["summary"]
                 lines.append(f"| {x['result']['voltage_held_periods']} | `{x['command']}` ({x['git']}) | "
                              f"{len(xs['indistinguishable_through_window_voltage_only'])} | "
-                             f"{len(xs['indistinguishable_through_window_with_a_pendulum_torque'])} |")
+                             f"{len(xs['indistinguishable_through_window_with_a_pendulum_torque'])} | "
+                             f"{x['result'].get('programmes_unsettled', '-')} |")
             lines.append("")
     rec = load("identify_sim")
     if rec:
