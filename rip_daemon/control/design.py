@@ -63,6 +63,11 @@ class Design:
     K_i: float = 0.0                   # u -= K_i * integral of (alpha - r); 0 without integral action
     disturbance: "DisturbanceObserver | None" = None  # with controller.compensation.disturbance_pole
 
+    def observer_in_use(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(L_d, Phi, Gamma_y, Gamma_u) of the observer the controller runs: the disturbance
+        observer's (three estimates) when there is one, else the plain one (two)."""
+        return _in_use(self.disturbance, (self.L_d, self.Phi, self.Gamma_y, self.Gamma_u))
+
 
 _FASTEST_POLE_T = 5.0  # |pole| T beyond this is z < 0.007: an estimate that only follows the noise
 
@@ -77,6 +82,10 @@ class DisturbanceObserver:
     Gamma_y: np.ndarray   # 3x2
     Gamma_u: np.ndarray   # 3x1
     poles: np.ndarray     # z-plane: eig(Phi)
+
+    def continuous_poles(self, period: float) -> np.ndarray:
+        """The poles in 1/s: log(z) / T."""
+        return np.log(self.poles.astype(complex)) / period
 
 
 def lqr_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float) -> np.ndarray:
@@ -220,10 +229,8 @@ def build_design(a: np.ndarray, b: np.ndarray, *, period_s: float,
             raise DesignError("controller.compensation.disturbance_pole",
                               "needs controller.observer.poles (the observer is designed anew with the disturbance)")
         disturbance = disturbance_observer(a, b, period_s, poles, disturbance_pole)
-        z_poles = discrete_closed_loop_poles(ad, bd, k, disturbance.L_d, disturbance.Phi, disturbance.Gamma_y,
-                                             disturbance.Gamma_u, k_i, period_s)
-    else:
-        z_poles = discrete_closed_loop_poles(ad, bd, k, l_d, phi, gamma_y, gamma_u, k_i, period_s)
+    z_poles = discrete_closed_loop_poles(ad, bd, k, *_in_use(disturbance, (l_d, phi, gamma_y, gamma_u)),
+                                         k_i, period_s)
     unstable = z_poles[np.abs(z_poles) >= 1.0]
     if unstable.size:
         what = "plant + observer + integral + feedback" if k_i else "plant + observer + feedback"
@@ -237,15 +244,27 @@ def build_design(a: np.ndarray, b: np.ndarray, *, period_s: float,
                   disturbance=disturbance)
 
 
+def _in_use(disturbance: DisturbanceObserver | None, plain: tuple) -> tuple:
+    """(L_d, Phi, Gamma_y, Gamma_u) the controller runs: the disturbance observer's, else `plain`."""
+    if disturbance is not None:
+        return disturbance.L_d, disturbance.Phi, disturbance.Gamma_y, disturbance.Gamma_u
+    return plain
+
+
+def estimate_gain(k: np.ndarray, estimates: int) -> np.ndarray:
+    """The law's gain on the observer's estimates x_b: K's rate columns, and 1 on d when the
+    observer has a third estimate (the law subtracts the disturbance)."""
+    k_b = k[:, 2:]
+    return np.hstack([k_b, [[1.0]]]) if estimates == 3 else k_b
+
+
 def discrete_closed_loop_poles(ad, bd, k, l, phi, gamma_y, gamma_u, k_i: float = 0.0,
                                period_s: float = 0.0) -> np.ndarray:
     """Poles of [x; eta] under u = -K [y; eta + L y], y = C x, without saturation; with integral
     action also of z, z+ = z + T alpha, u -= K_i z (as the controller integrates it). With a
     disturbance observer (eta of 3, L 3x2) u also subtracts the estimate d = eta_3 + L_3 y."""
     c = C_MATRIX
-    k_a, k_b = k[:, :2], k[:, 2:]
-    if l.shape[0] == 3:
-        k_b = np.hstack([k_b, [[1.0]]])
+    k_a, k_b = k[:, :2], estimate_gain(k, l.shape[0])
     u_x = -(k_a + k_b @ l) @ c          # u = u_x x + u_eta eta (- K_i z)
     u_eta = -k_b
     top = np.hstack([ad + bd @ u_x, bd @ u_eta])

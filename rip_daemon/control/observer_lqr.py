@@ -48,15 +48,13 @@ class ObserverLqrController:
                  compensation: CompensationConfig | None = None) -> None:
         k = design.K.ravel()
         self._k1, self._k2, self._k3, self._k4 = (float(v) for v in k)
-        dob = design.disturbance
-        l_d, phi, g_y, g_u = ((dob.L_d, dob.Phi, dob.Gamma_y, dob.Gamma_u) if dob is not None else
-                              (design.L_d, design.Phi, design.Gamma_y, design.Gamma_u))
+        l_d, phi, g_y, g_u = design.observer_in_use()
         (self._l11, self._l12), (self._l21, self._l22) = l_d[:2].tolist()
         (self._p11, self._p12), (self._p21, self._p22) = phi[:2, :2].tolist()
         (self._g11, self._g12), (self._g21, self._g22) = g_y[:2].tolist()
         self._h1, self._h2 = (float(v) for v in g_u.ravel()[:2])
-        self._disturbance = dob is not None
-        if dob is not None:  # the third row and column: d, and how it couples to the rates
+        self._disturbance = design.disturbance is not None
+        if self._disturbance:  # the third row and column: d, and how it couples to the rates
             self._l31, self._l32 = (float(v) for v in l_d[2])
             self._p13, self._p23 = float(phi[0, 2]), float(phi[1, 2])
             self._p31, self._p32, self._p33 = (float(v) for v in phi[2])

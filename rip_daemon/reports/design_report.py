@@ -45,7 +45,7 @@ def design_dict(d: Design) -> dict[str, Any]:
             "L_d": plain(d.disturbance.L_d), "Phi": plain(d.disturbance.Phi),
             "Gamma_y": plain(d.disturbance.Gamma_y), "Gamma_u": plain(d.disturbance.Gamma_u.ravel()),
             "poles_z": _poles(d.disturbance.poles),
-            "poles_continuous": _poles(np.log(d.disturbance.poles.astype(complex)) / d.period_s),
+            "poles_continuous": _poles(d.disturbance.continuous_poles(d.period_s)),
         },
     }
 
@@ -77,10 +77,10 @@ def design_text(d: Design) -> str:
     ]
     if d.disturbance is not None:
         dob = d.disturbance
-        continuous = np.log(dob.poles.astype(complex)) / d.period_s
         lines[-1:-1] = [
             "disturbance observer (controller.compensation.disturbance_pole): (alpha_dot, beta_dot, d) = eta + L_d y,",
-            f"  d the voltage disturbance at the plant input, poles {poles(continuous)} (1/s); the law subtracts d",
+            f"  d the voltage disturbance at the plant input, poles {poles(dob.continuous_poles(d.period_s))} (1/s); "
+            "the law subtracts d",
             f"  L_d = {row(dob.L_d[0])}, {row(dob.L_d[1])}, {row(dob.L_d[2])}",
         ]
     return "\n".join(lines)

@@ -20,18 +20,14 @@ from typing import Any, Optional
 import numpy as np
 
 from furuta.linear import C_MATRIX
-from rip_daemon.control.design import Design
+from rip_daemon.control.design import Design, estimate_gain
 
 
 def _controller(design: Design) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(Ac, By, Cc, Dy) of y -> u_c, with state [eta, z] (z: the integral, when there is one; eta
     of three with the disturbance observer, whose estimate the law subtracts)."""
-    dob = design.disturbance
-    l_d, phi, g_y, gu = ((dob.L_d, dob.Phi, dob.Gamma_y, dob.Gamma_u) if dob is not None else
-                         (design.L_d, design.Phi, design.Gamma_y, design.Gamma_u))
-    k_a, k_b = design.K[:, :2], design.K[:, 2:]
-    if dob is not None:
-        k_b = np.hstack([k_b, [[1.0]]])
+    l_d, phi, g_y, gu = design.observer_in_use()
+    k_a, k_b = design.K[:, :2], estimate_gain(design.K, l_d.shape[0])
     k_y = k_a + k_b @ l_d
     a_c = phi - gu @ k_b
     b_y = g_y - gu @ k_y

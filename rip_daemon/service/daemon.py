@@ -145,7 +145,7 @@ def run_daemon(config: Config, *, duration: Optional[float] = None,
             log.warning("driver", message=message)
         log.info("started", driver=config.driver.kind, clock="virtual" if lockstep else "monotonic",
                  rate_hz=config.loop.rate_hz, K=plain(design.K.ravel()), L=plain(design.L),
-                 L_d=plain(design.L_d if design.disturbance is None else design.disturbance.L_d),
+                 L_d=plain(design.observer_in_use()[0]),
                  observer=design.discretisation if design.disturbance is None else "with disturbance",
                  limits=dict(voltage=config.limits.voltage, pendulum_angle=config.limits.pendulum_angle,
                              arm_angle=config.limits.arm_angle, engage_angle=config.limits.engage_angle),
