@@ -4,6 +4,7 @@ a config written whole and never over a file, and an interrupted run that writes
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -293,6 +294,60 @@ def test_the_check_draws_the_delay_inside_identify_s_interval_not_the_input_s_si
     none = CheckSpec(config=config, intervals={}, coulomb=(0.002, 0.004), deadband=(0.5, 0.7), seed=1, swing_up=False)
     sim = _on_rig(config, draw(none, 0), HANGING).driver.settings
     assert sim.delay_ticks == 0 and sim.io_delay_s == 0.0   # RIG_CONFIG's sim reads one tick late: not used
+
+
+def test_the_check_draws_what_identify_ties_together_together() -> None:
+    """With identify's covariance the check draws the fitted parameters jointly: two the data tie
+    together (here the arm's mass and the torque constant, correlation 0.98) stay tied, each
+    still spreading over its own interval, and nothing leaves the bounds the fit searched in;
+    drawn inside each interval alone, the same two are unrelated (the rigs the recordings rule out)."""
+    from rip_daemon.commission.check import CheckSpec, draw
+    from rip_daemon.identify.model import FITTED, NAMES, theta_from, Effects
+
+    config = parse_config(RIG_CONFIG)
+    plant = config.plant
+    mean = np.array(theta_from(plant, Effects(arm_coulomb=0.003, arm_stiction=0.004, deadband=0.6,
+                                              deadband_negative=0.6, delay_ticks=1.0)))
+    n = len(NAMES)
+    sd = np.full(n, 1e-6)
+    m, k = NAMES.index("arm_mass"), NAMES.index("torque_constant")
+    sd[m] = sd[k] = 0.3
+    corr = np.eye(n)
+    corr[m, k] = corr[k, m] = 0.98
+    lower, upper = mean - 10.0, mean + 10.0
+    upper[m] = mean[m] + 0.3     # one sd above: a bound the draws must respect
+    covariance = {"coordinates": list(NAMES), "log": list(FITTED), "mean": mean.tolist(),
+                  "matrix": (corr * np.outer(sd, sd)).tolist(), "lower": lower.tolist(), "upper": upper.tolist()}
+    intervals = {name: (math.exp(mean[i] - 1.96 * sd[i]), math.exp(mean[i] + 1.96 * sd[i]))
+                 for i, name in enumerate(NAMES) if name in FITTED}
+    joint = CheckSpec(config=config, intervals=intervals, coulomb=(0.002, 0.004), deadband=(0.5, 0.7), seed=3,
+                      swing_up=False, delay_ticks=(0.5, 1.5), covariance=covariance)
+    alone = dataclasses.replace(joint, covariance=None)
+    together = [draw(joint, i) for i in range(400)]
+    apart = [draw(alone, i) for i in range(400)]
+
+    def log_corr(rows):
+        return np.corrcoef([math.log(r["plant"]["arm_mass"]) for r in rows],
+                           [math.log(r["plant"]["torque_constant"]) for r in rows])[0, 1]
+
+    assert log_corr(together) > 0.9 and abs(log_corr(apart)) < 0.2
+    masses = np.log([r["plant"]["arm_mass"] for r in together])
+    assert masses.max() <= upper[m] + 1e-12 and masses.min() < mean[m] - 1.5 * sd[m]
+    assert np.mean(masses >= upper[m] - 1e-12) == pytest.approx(0.16, abs=0.06)   # the clipped upper tail
+    torques = np.log([r["plant"]["torque_constant"] for r in together])
+    assert torques.std() == pytest.approx(0.3, rel=0.15)
+    assert all(r["arm_coulomb"] == pytest.approx(0.003, abs=0.0001) and r["delay_ticks"] == pytest.approx(1.0, abs=0.01)
+               for r in together)
+    for name in ("pendulum_mass", "armature_resistance"):   # given, not fitted: within GIVEN_SPREAD
+        assert all(abs(r["plant"][name] / getattr(plant, name) - 1) <= 0.05 + 1e-12 for r in together)
+
+
+def test_a_covariance_of_another_model_is_refused() -> None:
+    from rip_daemon.identify.joint import draw_fit_vector
+
+    with pytest.raises(ValueError, match="coordinates"):
+        draw_fit_vector({"coordinates": ["arm_mass"], "mean": [0.0], "matrix": [[1.0]], "lower": [-1.0],
+                         "upper": [1.0]}, np.random.default_rng(0))
 
 
 def test_a_rig_no_swing_up_can_reach_is_said_before_the_check(tmp_path: Path) -> None:

@@ -119,6 +119,31 @@ def test_the_intervals_hold_the_estimate_and_mostly_the_truth(identified):
     assert held >= len(true_values) - 3
 
 
+def test_the_covariance_is_the_joint_of_the_intervals(identified):
+    """--json's `covariance`: the fit vector's (log for the plant's fitted parameters), symmetric
+    and positive semi-definite, each entry's mean +/- 1.96 sd its 95 % interval, the mean inside
+    the fit's bounds, and the parameters it ties together correlated (not a diagonal)."""
+    from rip_daemon.identify.model import NAMES
+
+    _, _, _, summary, _ = identified
+    cov = summary["covariance"]
+    assert cov["coordinates"] == list(NAMES) and cov["log"] == list(FITTED)
+    mean, matrix = np.array(cov["mean"]), np.array(cov["matrix"])
+    assert matrix.shape == (len(NAMES), len(NAMES)) and np.allclose(matrix, matrix.T)
+    assert np.linalg.eigvalsh(matrix).min() > -1e-9 * np.abs(matrix).max()
+    assert np.all(np.array(cov["lower"]) <= mean) and np.all(mean <= np.array(cov["upper"]))
+    sd = np.sqrt(np.diag(matrix))
+    for i, name in enumerate(NAMES):
+        if name in FITTED:
+            assert summary["plant"][name] == pytest.approx(math.exp(mean[i]), rel=1e-9), name
+            low, high = math.exp(mean[i] - 1.959964 * sd[i]), math.exp(mean[i] + 1.959964 * sd[i])
+            assert summary["confidence"][name] == pytest.approx([low, high], rel=1e-6), name
+        elif name in ("arm_coulomb", "deadband", "delay_ticks"):
+            assert summary["confidence"][name][1] == pytest.approx(mean[i] + 1.959964 * sd[i], rel=1e-6), name
+    corr = matrix / np.outer(sd, sd)
+    assert np.abs(corr - np.eye(len(NAMES))).max() > 0.5
+
+
 def test_the_experiments_stay_within_their_bounds(identified):
     config, _, rows, _, _ = identified
     assert max(abs(r[3]) for r in rows) <= 3.0 + 1e-12

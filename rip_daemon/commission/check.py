@@ -1,8 +1,10 @@
 """Commissioning step 4: the tuned config checked before the motor sees it.
 
-Each sample draws a true rig inside the identified intervals (a parameter `identify` does not fit
-within +/- GIVEN_SPREAD of its given value; the Coulomb friction and the deadband inside their
-intervals) and runs the daemon's own loop on the lockstep sim: a balance from near upright with
+Each sample draws a true rig from identify's joint uncertainty (its `covariance`: the fitted
+parameters, the Coulomb friction, the deadband and the delay together, rip_daemon/identify/joint.py;
+a parameter `identify` does not fit within +/- GIVEN_SPREAD of its given value). Without a
+covariance (an interval too wide to compute) each is drawn inside its own interval. Each sample
+runs the daemon's own loop on the lockstep sim: a balance from near upright with
 a 0.5 rad move and back, and (with the swing-up) a swing-up from hanging that must be caught
 within SWING_GOAL_S and still be balancing at the end. A sample passes when both do. Samples are
 seeded by (seed, index), so the verdict does not depend on which worker ran them.
@@ -23,7 +25,8 @@ from rip_daemon.control.reference import Step
 from rip_daemon.robustness.sampling import VARIED
 from rip_daemon.run.session import with_sim_driver
 from rip_daemon.run.simulate import run_simulation
-from rip_daemon.identify.model import MAX_DELAY_TICKS
+from rip_daemon.identify.joint import draw_rig
+from rip_daemon.identify.model import FITTED, MAX_DELAY_TICKS
 from rip_daemon.schema import validate
 
 GIVEN_SPREAD = 0.05     # +/- share of a parameter identify takes as given (pendulum mass, Km, Rm)
@@ -34,7 +37,7 @@ PASS_FRACTION = 0.98
 
 @dataclass(frozen=True)
 class CheckSpec:
-    """What every sample shares: the tuned config, the identified intervals, the seed."""
+    """What every sample shares: the tuned config, the identified uncertainty, the seed."""
 
     config: Config
     intervals: dict[str, tuple[float, float]]   # plant parameter -> 95 % interval
@@ -43,21 +46,33 @@ class CheckSpec:
     seed: int
     swing_up: bool
     delay_ticks: tuple[float, float] = (0.0, 0.0)   # periods from a write to its effect on the readings
+    covariance: Optional[dict[str, Any]] = None     # identify --json's `covariance`: drawn jointly when given
 
 
 def draw(spec: CheckSpec, index: int) -> dict[str, Any]:
-    """Sample `index`'s true rig: every plant parameter inside its interval, friction and deadband too."""
+    """Sample `index`'s true rig: the fitted parameters, friction, deadband and delay drawn together
+    from the fit's covariance (or each inside its interval), the given ones within GIVEN_SPREAD."""
     rng = np.random.default_rng([spec.seed, index, 7])
     nominal = spec.config.plant
+    if spec.covariance is not None:
+        plant, effects = draw_rig(spec.covariance, nominal, rng)
+        fitted = {name: getattr(plant, name) for name in FITTED}
+        coulomb, deadband, delay = effects.arm_coulomb, effects.deadband, effects.delay_ticks
+    else:
+        fitted = {}
     truth = {}
     for name in VARIED:
         value = getattr(nominal, name)
+        if name in fitted:
+            truth[name] = float(fitted[name])
+            continue
         lo, hi = spec.intervals.get(name, (value * (1 - GIVEN_SPREAD), value * (1 + GIVEN_SPREAD)))
         truth[name] = float(rng.uniform(min(lo, hi), max(lo, hi)))
-    coulomb = float(rng.uniform(*sorted(spec.coulomb)))
-    deadband = float(rng.uniform(*sorted(spec.deadband)))
-    low, high = sorted(spec.delay_ticks)   # within what the fit can tell (its bound: identify.model)
-    delay = float(rng.uniform(max(0.0, low), min(high, MAX_DELAY_TICKS)))
+    if spec.covariance is None:
+        coulomb = float(rng.uniform(*sorted(spec.coulomb)))
+        deadband = float(rng.uniform(*sorted(spec.deadband)))
+        low, high = sorted(spec.delay_ticks)   # within what the fit can tell (its bound: identify.model)
+        delay = float(rng.uniform(max(0.0, low), min(high, MAX_DELAY_TICKS)))
     return {"plant": truth, "arm_coulomb": max(0.0, coulomb), "deadband": max(0.0, deadband),
             "delay_ticks": max(0.0, delay),
             "beta0": float(rng.uniform(-0.05, 0.05)), "hanging0": math.pi + float(rng.uniform(-0.1, 0.1))}

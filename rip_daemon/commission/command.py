@@ -1,7 +1,7 @@
 """`rip-daemon commission`: from an unknown rig to a checked, tuned config, each step printed.
 
-1 signs and zeros, 2 identify, 3 design, 4 check (margins and a sweep over the identified
-intervals, retuned in stated steps), 5 write `-o` (never over a file), 6 verify on the rig.
+1 signs and zeros, 2 identify, 3 design, 4 check (margins and a sweep over rigs drawn from the
+identified uncertainty, retuned in stated steps), 5 write `-o` (never over a file), 6 verify on the rig.
 Every experiment keeps identify's limits; Ctrl-C or SIGTERM at any step leaves the motor at 0 V
 and writes no config.
 """
@@ -46,7 +46,7 @@ def add_parser(sub: Any, positive_float: Callable[[str], float]) -> None:
     c.add_argument("--voltage", type=positive_float, default=3.0, help="most the experiments may command, V (3)")
     c.add_argument("--arm-limit", type=positive_float, default=1.0,
                    help="rad either side of the start in the experiments (1.0)")
-    c.add_argument("--samples", type=int, default=200, help="rigs the check draws inside the intervals (200)")
+    c.add_argument("--samples", type=int, default=200, help="rigs the check draws from the identified uncertainty (200)")
     c.add_argument("--seed", type=int, default=0, help="seed of the check's draws (0)")
     c.add_argument("--workers", type=int, help="processes for the check (default: one per core)")
     c.add_argument("--dask", metavar="ADDRESS", help="run the check's samples on a Dask cluster (the `sweep` extra)")
@@ -150,7 +150,7 @@ def _commission(args: argparse.Namespace, config: Any, so_far: _SoFar) -> int:
     say(3, "design from the identified model")
     tuned, data, stated = _design(config, identified, swing_up=not args.no_swing_up)
     result["stated_defaults"] = stated
-    say(4, f"check: margins and {args.samples} rigs drawn inside the identified intervals")
+    say(4, f"check: margins and {args.samples} rigs drawn from the identified uncertainty")
     tuned, data, check, samples = _check(tuned, data, identified, args, so_far)
     result["check"] = check
     say(5, f"write {args.output}")
@@ -283,7 +283,8 @@ def _check(tuned: Any, data: dict[str, Any], identified: dict[str, Any], args: a
         spec = CheckSpec(config=tuned, intervals=intervals, coulomb=tuple(conf["arm_coulomb"]),
                          deadband=tuple(conf["deadband"]), seed=args.seed,
                          swing_up=tuned.controller.swing_up is not None,
-                         delay_ticks=tuple(conf.get("delay_ticks", (0.0, 0.0))))
+                         delay_ticks=tuple(conf.get("delay_ticks", (0.0, 0.0))),
+                         covariance=identified.get("covariance"))
         samples = run_samples(spec, args.samples, workers=args.workers or os.cpu_count() or 1,
                               dask_address=args.dask, progress=stderr_progress("commission 4/6"),
                               task=run_check_sample)
@@ -315,7 +316,7 @@ def _verify(tuned: Any, swing_up: bool) -> dict[str, Any]:
 def text(result: dict[str, Any]) -> str:
     check, v = result["check"], result["verify"]
     lines = [f"commissioned: {result['output']}",
-             f"  check: {check['passed']}/{check['samples']} rigs inside the intervals passed "
+             f"  check: {check['passed']}/{check['samples']} rigs drawn from the identified uncertainty passed "
              f"({100 * check['fraction']:.1f} %)" + (f"; retuned: {', '.join(check['retuned'])}" if check["retuned"] else ""),
              f"  margins: phase {check['margins']['phase_margin_deg']:.1f} deg, delay "
              f"{1e3 * (check['margins']['delay_margin_s'] or 0):.1f} ms"]

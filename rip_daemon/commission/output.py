@@ -48,7 +48,7 @@ def header(identified: dict[str, Any], check: dict[str, Any], stated: list[str],
     held = identified["residual_rms"]["held_out"]
     lines.append(f"residual RMS {1e3 * identified['residual_rms']['fit']:.2f} mrad fitted"
                  + (f", {1e3 * held:.2f} mrad held out" if held is not None else ""))
-    lines.append(f"robustness: {check['passed']}/{check['samples']} sampled rigs inside the intervals balanced"
+    lines.append(f"robustness: {check['passed']}/{check['samples']} rigs drawn from the identified uncertainty balanced"
                  + (" and swung up" if check["swing_up"] else "") + f" ({100 * check['fraction']:.1f} %)")
     m = check["margins"]
     if m.get("phase_margin_deg") is not None:

@@ -59,7 +59,7 @@ def markdown(result: dict[str, Any], pictures: list[str]) -> str:
               f"Margins at the plant input: phase {m['phase_margin_deg']:.1f} deg, delay "
               f"{1e3 * (m['delay_margin_s'] or 0):.1f} ms, gain {m['gain_margin_lower'] or 0:.2f}x to "
               f"{m['gain_margin_upper'] or 0:.2f}x.", "",
-              f"{check['passed']} of {check['samples']} rigs drawn inside the intervals passed "
+              f"{check['passed']} of {check['samples']} rigs drawn from the identified uncertainty passed "
               f"({100 * check['fraction']:.1f} %, {'balance and swing-up' if check['swing_up'] else 'balance'}; "
               f"seed {check['seed']})."]
     for attempt in check["attempts"]:
@@ -93,7 +93,7 @@ def _draw_check(plt: Any, samples: list[dict[str, Any]], path: str) -> None:
     ax.set_xlabel("arm Coulomb friction drawn (N m)")
     ax.set_ylabel("deadband drawn (V)")
     ax.legend()
-    ax.set_title("rigs drawn inside the identified intervals")
+    ax.set_title("rigs drawn from the identified uncertainty")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

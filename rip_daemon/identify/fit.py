@@ -37,6 +37,23 @@ HELD_OUT = 0.25
 _RATE_CORRECTION_MAX = 5.0  # rad/s: the most a segment's starting rates may move from the first guess
 _GLOBAL = len(NAMES)  # fit-vector entries shared by every segment; then two starting rates each
 _I = {n: i for i, n in enumerate(NAMES)}
+_NORMAL_95 = 1.959963984540054  # the standard normal's two-sided 95 % quantile
+
+
+@dataclass(frozen=True)
+class JointUncertainty:
+    """The fit vector (log of the FITTED plant parameters, then EXTRA) with its covariance and
+    the bounds the fit searched in: what `commission`'s check draws rigs from."""
+
+    mean: np.ndarray
+    covariance: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+    def as_dict(self) -> dict[str, Any]:
+        """identify --json's `covariance`."""
+        return {"coordinates": list(NAMES), "log": list(FITTED), "mean": self.mean.tolist(),
+                "matrix": self.covariance.tolist(), "lower": self.lower.tolist(), "upper": self.upper.tolist()}
 
 
 @dataclass(frozen=True)
@@ -58,6 +75,9 @@ class FitResult:
     segments: tuple[int, int]                   # fitted, held out
     evaluations: int
     model_fits: ModelFits
+    # the fit vector (rip_daemon.identify.model.NAMES) and its covariance scaled so that each
+    # entry's 95 % interval is the one in `confidence`; None when the intervals are not finite
+    joint: Optional["JointUncertainty"] = None
 
     @property
     def arm_coulomb(self) -> float:
@@ -209,12 +229,14 @@ def fit(recordings: Sequence[Sequence[Sequence[float]]], given: FurutaParameters
     # the fitted residual is optimistic about the model (it was minimised); the held-out one is
     # not: the covariance is scaled by how much larger its mean square is (never narrowed)
     inflation = max(1.0, (rms_held / rms_fit) ** 2) if math.isfinite(rms_held) and rms_fit > 0 else 1.0
-    confidence = _intervals(res, segments, gain, inflation)
+    confidence, joint_cov = _intervals(res, segments, gain, inflation)
+    joint = (JointUncertainty(mean=res.x[:_GLOBAL].copy(), covariance=joint_cov, lower=lower[:_GLOBAL].copy(),
+                              upper=upper[:_GLOBAL].copy()) if joint_cov is not None else None)
     floor = reading_floor(recordings)
     fits = judge(rms_held, rms_fit, floor, effects, at_delay_bound=effects.delay_ticks >= MAX_DELAY_TICKS - 1e-3)
     return FitResult(plant=plant, effects=_reported(effects), gain=gain, confidence=confidence,
                      residual_rms={"fit": rms_fit, "held_out": rms_held, "floor": floor.rms},
-                     segments=(len(segments), len(held)), evaluations=int(res.nfev), model_fits=fits)
+                     segments=(len(segments), len(held)), evaluations=int(res.nfev), model_fits=fits, joint=joint)
 
 
 def _reported(e: Effects) -> Effects:
@@ -232,9 +254,11 @@ def _exp(v: float) -> float:
     return math.exp(v) if v < 700.0 else math.inf
 
 
-def _intervals(res: Any, segments: Sequence[Segment], gain: float, inflation: float = 1.0) -> dict[str, tuple[float, float]]:
+def _intervals(res: Any, segments: Sequence[Segment], gain: float,
+               inflation: float = 1.0) -> tuple[dict[str, tuple[float, float]], Optional[np.ndarray]]:
     """95 % intervals of every reported quantity (the fit vector's, and the gain, the stiction and
-    the motor-side offset derived from it)."""
+    the motor-side offset derived from it), and the fit vector's covariance scaled to those
+    intervals (a normal's 95 % at +/-1.96 sd is the interval's Student t quantile), or None."""
     jac = res.jac.toarray() if scipy.sparse.issparse(res.jac) else np.asarray(res.jac)
     rows, cols, row = [], [], 0
     for i, seg in enumerate(segments):
@@ -261,7 +285,8 @@ def _intervals(res: Any, segments: Sequence[Segment], gain: float, inflation: fl
     motor = gain * x[o]
     sd_motor = gain * math.sqrt(max(cov[o, o] + x[o] ** 2 * cov[k, k] + 2 * x[o] * cov[o, k], 0.0))
     out["offset"] = (float(motor - q * sd_motor), float(motor + q * sd_motor))
-    return out
+    scaled = cov * (q / _NORMAL_95) ** 2 if math.isfinite(q) else None
+    return out, scaled if scaled is not None and np.all(np.isfinite(scaled)) else None
 
 
 def describe(result: FitResult, given: Optional[FurutaParameters] = None) -> dict[str, Any]:
@@ -279,6 +304,7 @@ def describe(result: FitResult, given: Optional[FurutaParameters] = None) -> dic
         "delay_ticks": e.delay_ticks,
         "compensation": {"deadband": 0.5 * (e.deadband + e.deadband_negative), "coulomb": e.arm_coulomb / kt_over_r},
         "confidence": {k: list(v) for k, v in result.confidence.items()},
+        "covariance": result.joint.as_dict() if result.joint is not None else None,
         "residual_rms": result.residual_rms,
         "model_fits": {"value": result.model_fits.value, "reason": result.model_fits.reason},
         "segments": {"fitted": result.segments[0], "held_out": result.segments[1]},
