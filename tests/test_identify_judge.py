@@ -38,9 +38,10 @@ def test_the_floor_is_a_counts_uniform_error_and_the_noise_at_rest():
     assert reading_floor([noisy]).noise == pytest.approx(0.002, rel=0.25)  # from the 100 rest rows
 
 
-def judged(truth: FurutaParameters, rig: dict, effects: Effects):
+def judged(truth: FurutaParameters, rig: dict, effects: Effects, restarts=()):
     """The shortened experiments on `rig`, and a fit started at the truth (so what it ends at is the
-    model's best, not a local minimum far off), with a small budget."""
+    model's best, not a local minimum far off), with a small budget and no restarts (they start
+    away from the truth)."""
     from rip_daemon.config import load_config
     from rip_daemon.identify.fit import fit
 
@@ -50,7 +51,7 @@ def judged(truth: FurutaParameters, rig: dict, effects: Effects):
     driver = create_driver("sim", settings, DriverContext(clock=clock.now, voltage_limit=3.0, period_s=config.period_s))
     plan = Plan(swing_s=2.0, excite_s=4.0, resonance_rad_s=math.sqrt(1.5 * 9.8 / truth.pendulum_length))
     rows = run_experiments(driver, clock.sleep_until, clock.now, config.period_s, plan)
-    return fit([rows], truth, config.period_s, max_nfev=6, start=effects)
+    return fit([rows], truth, config.period_s, max_nfev=6, start=effects, restarts=restarts)
 
 
 def family_rig():
@@ -94,3 +95,24 @@ def test_a_rig_with_an_effect_the_model_lacks_does_not_fit(lacking):
 
     with pytest.raises(NotTuned, match="the model does not fit this rig"):
         require_model_fits(json.loads(json.dumps(describe(result))))
+
+
+def test_a_fit_that_ends_short_starts_again_and_keeps_the_lowest_residual():
+    """least_squares is local: a fit ending above RESTART_ABOVE floors (here: a rig with pendulum dry
+    friction, which the model lacks) runs again from each restart, says so in `starts`, and keeps
+    the lowest fitted residual; one that ends near the floor (the family rig) is not rerun."""
+    from rip_daemon.identify.fit import RESTART_ABOVE
+
+    rig, truth, effects = family_rig()
+    fields = dict(rig.sim_fields(), friction=dataclasses.replace(rig.friction, pendulum_coulomb=0.0004))
+    result = judged(truth, fields, effects, restarts=((1.0, 0.3), (0.3, 1.0)))
+    starts = result.starts
+    assert [(s["deadband"], s["delay_ticks"]) for s in starts[1:]] == [(1.0, 0.3), (0.3, 1.0)]
+    assert starts[0]["fit_rms"] > RESTART_ABOVE * result.residual_rms["floor"]
+    chosen = [s for s in starts if s["chosen"]]
+    assert len(chosen) == 1 and chosen[0]["fit_rms"] == min(s["fit_rms"] for s in starts)
+    assert result.residual_rms["fit"] == chosen[0]["fit_rms"]
+    assert result.evaluations == sum(s["evaluations"] for s in starts)
+    fits = judged(truth, rig.sim_fields(), effects, restarts=((1.0, 0.3),))
+    assert fits.residual_rms["fit"] <= RESTART_ABOVE * fits.residual_rms["floor"]
+    assert len(fits.starts) == 1 and fits.starts[0]["chosen"]

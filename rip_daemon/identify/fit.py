@@ -37,6 +37,11 @@ HELD_OUT = 0.25
 _RATE_CORRECTION_MAX = 5.0  # rad/s: the most a segment's starting rates may move from the first guess
 _GLOBAL = len(NAMES)  # fit-vector entries shared by every segment; then two starting rates each
 _I = {n: i for i, n in enumerate(NAMES)}
+# least_squares is local, and the deadband and the delay make the cost non-convex: a fit that ends
+# above RESTART_ABOVE times the readings' floor (a rig inside the model ends near 1) starts again
+# from each of RESTARTS (deadband from above, delay longer), and the lowest residual is kept
+RESTART_ABOVE = 1.3
+RESTARTS = ((1.0, 0.3), (0.3, 1.0))
 _NORMAL_95 = 1.959963984540054  # the standard normal's two-sided 95 % quantile
 
 
@@ -78,6 +83,8 @@ class FitResult:
     # the fit vector (rip_daemon.identify.model.NAMES) and its covariance scaled so that each
     # entry's 95 % interval is the one in `confidence`; None when the intervals are not finite
     joint: Optional["JointUncertainty"] = None
+    # each start the fit ran from: deadband, delay_ticks, fit_rms, evaluations, chosen
+    starts: tuple[dict[str, Any], ...] = ()
 
     @property
     def arm_coulomb(self) -> float:
@@ -197,9 +204,10 @@ def held_out_residuals(plant: FurutaParameters, effects: Effects, held: Sequence
 
 def fit(recordings: Sequence[Sequence[Sequence[float]]], given: FurutaParameters, period_s: float,
         guess_coulomb: float = 0.001, guess_deadband: float = 0.1, max_nfev: int = 200,
-        start: Optional[Effects] = None) -> FitResult:
+        start: Optional[Effects] = None, restarts: Sequence[tuple[float, float]] = RESTARTS) -> FitResult:
     """Fit the free parameters (see rip_daemon.identify.model) starting from `given` (and `start`
-    for the rig's effects, when given)."""
+    for the rig's effects, when given). A fit whose residual ends above RESTART_ABOVE floors is
+    run again from each (deadband V, delay periods) of `restarts`; the lowest residual is kept."""
     segments: list[Segment] = []
     held: list[Segment] = []
     for rows in recordings:
@@ -212,18 +220,29 @@ def fit(recordings: Sequence[Sequence[Sequence[float]]], given: FurutaParameters
     start = start or Effects(arm_coulomb=guess_coulomb, arm_stiction=1.2 * guess_coulomb, stribeck_velocity=0.05,
                     deadband=guess_deadband,
                     deadband_negative=guess_deadband, offset=0.0, delay_ticks=0.3)
-    theta0 = np.array(theta_from(given, start))
-    n_plant = len(FITTED)
+    plant0 = np.array(theta_from(given, start))[:len(FITTED)]
     rate_room = np.full(2 * len(segments), _RATE_CORRECTION_MAX)
-    lower = np.concatenate([theta0[:n_plant] - math.log(3.0), [0.0, 0.0, 0.0, 0.0, 0.0, -0.5, 0.0], -rate_room])
-    upper = np.concatenate([theta0[:n_plant] + math.log(3.0), [0.05, 0.05, 1.0, 3.0, 3.0, 0.5, MAX_DELAY_TICKS], rate_room])
-    theta0 = np.concatenate([theta0, np.zeros(2 * len(segments))])
-    res = scipy.optimize.least_squares(lambda th: _residuals(th, segments, given, period_s), theta0,
-                                       jac=lambda th: _jacobian(th, segments, given, period_s, upper),
-                                       bounds=(lower, upper), x_scale="jac", max_nfev=max_nfev)
+    lower = np.concatenate([plant0 - math.log(3.0), [0.0, 0.0, 0.0, 0.0, 0.0, -0.5, 0.0], -rate_room])
+    upper = np.concatenate([plant0 + math.log(3.0), [0.05, 0.05, 1.0, 3.0, 3.0, 0.5, MAX_DELAY_TICKS], rate_room])
+
+    def solve(effects0: Effects) -> Any:
+        theta0 = np.concatenate([theta_from(given, effects0), np.zeros(2 * len(segments))])
+        return scipy.optimize.least_squares(lambda th: _residuals(th, segments, given, period_s), theta0,
+                                            jac=lambda th: _jacobian(th, segments, given, period_s, upper),
+                                            bounds=(lower, upper), x_scale="jac", max_nfev=max_nfev)
+
+    floor = reading_floor(recordings)
+    tried = [(start, solve(start))]
+    if _rms(tried[0][1].fun) > RESTART_ABOVE * floor.rms:   # ended short: the deadband and delay are not convex
+        for deadband, delay in restarts:
+            other = dataclasses.replace(start, deadband=deadband, deadband_negative=deadband, delay_ticks=delay)
+            tried.append((other, solve(other)))
+    res = min((r for _, r in tried), key=lambda r: r.cost)
+    starts = tuple({"deadband": e.deadband, "delay_ticks": e.delay_ticks, "fit_rms": _rms(r.fun),
+                    "evaluations": int(r.nfev), "chosen": r is res} for e, r in tried)
     plant, effects = parameters_from(res.x[:_GLOBAL], given)
     gain = plant.torque_constant / given.torque_constant
-    rms_fit = float(np.sqrt(np.mean(res.fun ** 2)))
+    rms_fit = _rms(res.fun)
     held_res = held_out_residuals(plant, effects, held, period_s, given)
     rms_held = float(np.sqrt(np.mean(held_res ** 2))) if held_res.size else math.nan
     # the fitted residual is optimistic about the model (it was minimised); the held-out one is
@@ -232,11 +251,15 @@ def fit(recordings: Sequence[Sequence[Sequence[float]]], given: FurutaParameters
     confidence, joint_cov = _intervals(res, segments, gain, inflation)
     joint = (JointUncertainty(mean=res.x[:_GLOBAL].copy(), covariance=joint_cov, lower=lower[:_GLOBAL].copy(),
                               upper=upper[:_GLOBAL].copy()) if joint_cov is not None else None)
-    floor = reading_floor(recordings)
     fits = judge(rms_held, rms_fit, floor, effects, at_delay_bound=effects.delay_ticks >= MAX_DELAY_TICKS - 1e-3)
     return FitResult(plant=plant, effects=_reported(effects), gain=gain, confidence=confidence,
                      residual_rms={"fit": rms_fit, "held_out": rms_held, "floor": floor.rms},
-                     segments=(len(segments), len(held)), evaluations=int(res.nfev), model_fits=fits, joint=joint)
+                     segments=(len(segments), len(held)), evaluations=sum(t["evaluations"] for t in starts),
+                     model_fits=fits, joint=joint, starts=starts)
+
+
+def _rms(residuals: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(residuals ** 2)))
 
 
 def _reported(e: Effects) -> Effects:
@@ -309,6 +332,7 @@ def describe(result: FitResult, given: Optional[FurutaParameters] = None) -> dic
         "model_fits": {"value": result.model_fits.value, "reason": result.model_fits.reason},
         "segments": {"fitted": result.segments[0], "held_out": result.segments[1]},
         "evaluations": result.evaluations,
+        "starts": list(result.starts),
         "given": ["pendulum_mass", "back_emf_constant", "armature_resistance", "gravity"],
         "gain_relative_to": {"torque_constant": p.torque_constant / result.gain},
     })
