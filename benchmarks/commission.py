@@ -126,8 +126,23 @@ def commission(config_text: str, samples: int, folder: Path) -> tuple[dict[str, 
                           capture_output=True, text=True, cwd=REPO)
     wall = time.perf_counter() - started
     if done.returncode != 0:
-        return {"exit": done.returncode, "error": done.stderr.strip().splitlines()[-1:]}, "", wall
+        refused: dict[str, Any] = {"exit": done.returncode, "error": done.stderr.strip().splitlines()[-1:]}
+        try:   # exit 5 still prints --json: what identify found and what the check gave
+            said = json.loads(done.stdout)
+            refused["identified"] = identified_figures(said.get("identified"))
+            refused["check_attempts"] = (said.get("check") or {}).get("attempts")
+        except ValueError:
+            pass
+        return refused, "", wall
     return json.loads(done.stdout), (folder / "tuned.yaml").read_text(), wall
+
+
+def identified_figures(identified: Any) -> Any:
+    """What says how identify went: its residuals, its judgement and the starts it ran from."""
+    if not identified:
+        return None
+    return {"residual_rms": identified["residual_rms"], "model_fits": identified["model_fits"]["value"],
+            "starts": identified.get("starts")}
 
 
 def finite(value: Any) -> Any:
@@ -170,6 +185,7 @@ def main() -> None:
             entry["check_fraction"] = result["check"]["fraction"]
             entry["retuned"] = result["check"]["retuned"]
             entry["rig_time_s"] = result["rig_time_s"]
+            entry["identified"] = identified_figures(result.get("identified"))
         else:
             entry["commissioned"] = None
             entry["commission_error"] = result
