@@ -59,6 +59,8 @@ TUNE_SEED = 20
 PAPER_Q = (15.0, 1.0, 0.1, 0.1)
 IDEAL = {"compensation": None, "Q": PAPER_Q, "shaping": {"kind": "none"}}  # the paper's law, raw steps
 CHECK_SEED = 2020
+IDEAL_FAST = dict(IDEAL, observer=(-60.0, -66.0))   # not a goal's reference: what the observer costs the hold
+IDEAL_FAST_NAME = "plain LQR, observer poles -60/-66"
 
 
 def config_law(base) -> CompensationConfig:
@@ -102,6 +104,9 @@ def extra_laws(base) -> dict[str, dict]:
     out["learnt 3, rest 0.4 V, Q alpha 150, min_jerk"] = {
         "compensation": learnt, "Q": (150.0, 1.0, 0.1, 0.1), "shaping": {"kind": "min_jerk"}}
     out["learnt 3, rest 0.4 V, min_jerk"] = {"compensation": learnt, "shaping": {"kind": "min_jerk"}}
+    for poles in ((-40.0, -44.0), (-60.0, -66.0), (-90.0, -99.0)):
+        out[f"learnt 3, rest 0.4 V, observer poles {poles[0]:g}/{poles[1]:g}"] = {
+            "compensation": learnt, "observer": poles}
     return out
 
 
@@ -158,6 +163,8 @@ def run_one(args: tuple) -> dict:
         ctl = dataclasses.replace(ctl, lqr=dataclasses.replace(ctl.lqr, Q=list(law["Q"])))
     step = dataclasses.replace(base.reference.steps[0], at=0.0, amplitude=1.0)
     reference = dataclasses.replace(base.reference, steps=(step,))
+    if "observer" in law:
+        ctl = dataclasses.replace(ctl, observer=dataclasses.replace(ctl.observer, poles=list(law["observer"])))
     if "shaping" in law:
         reference = dataclasses.replace(reference, shaping=ShapingConfig(**law["shaping"]))
     config = dataclasses.replace(base, controller=ctl, reference=reference)
@@ -246,6 +253,8 @@ def main() -> None:
     jobs: list[tuple[str, str, tuple]] = []
     for k in range(args.runs):  # the ideal plant, plain LQR: the reference for the chatter goal
         jobs.append(("plain LQR", "ideal plant", (IDEAL, None, starts[k], seeds[k], frozen)))
+    for k in range(args.runs):  # and with a faster observer: where the quantised hold's floor comes from
+        jobs.append((IDEAL_FAST_NAME, "ideal plant", (IDEAL_FAST, None, starts[k], seeds[k], frozen)))
     for name in chosen:
         for rig in rig_list:
             for k in range(args.runs):

@@ -853,7 +853,8 @@ def friction_lines(r: dict, full: bool) -> list[str]:
 
     g = r["goal"]
     cases = r["cases"]
-    ideal = next(c for c in cases if c["rig"] == "ideal plant")
+    ideal = next(c for c in cases if c["rig"] == "ideal plant" and c["law"] == "plain LQR")
+    fast = next((c for c in cases if c["rig"] == "ideal plant" and c["law"] != "plain LQR"), None)
     e = ideal["hold_error_rad"]
     lines = [f"`{r['config']}`'s controller (the law varied as named) after a 1 rad step at t = 0, on each rig from "
              f"{len(r['seeds'])} seeded starts (angles within 0.02 rad, rates within 0.05 rad/s; seeds and starts in "
@@ -870,8 +871,15 @@ def friction_lines(r: dict, full: bool) -> list[str]:
              f"{_spread(ideal['motor_reversals_per_s'], '{:.0f}')} reversals/s. Goals: p95 of the hold error <= "
              f"{g['p95_hold_error_rad']} rad, every run's max |beta| <= {g['max_abs_beta_rad']} rad, no fault (hold); "
              f"median RMS <= {g['rms_beyond_deadband_v_max']:.3f} V (twice the ideal plant's median) and median "
-             f"reversals <= {g['motor_reversals_per_s_max']:g}/s (the ideal plant's) (chatter).", "",
-             "| law | rigs meeting the hold goal | p95 hold error over the rigs (rad) | max \\|beta\\| (rad) | "
+             f"reversals <= {g['motor_reversals_per_s_max']:g}/s (the ideal plant's) (chatter).", ""]
+    if fast is not None:
+        f = fast["hold_error_rad"]
+        lines += [f"The ideal plant with the observer's poles moved ({fast['law']}; not a goal's reference): hold "
+                  f"error median {f['median']:.4f}, p95 {f['p95']:.4f} rad (at most {f['max']:.4f}), motor RMS "
+                  f"{_spread(fast['rms_beyond_deadband_v'], '{:.3f}')} V, "
+                  f"{_spread(fast['motor_reversals_per_s'], '{:.0f}')} reversals/s (against the paper's observer's above: "
+                  f"what the observer's lag costs the quantised hold).", ""]
+    lines += ["| law | rigs meeting the hold goal | p95 hold error over the rigs (rad) | max \\|beta\\| (rad) | "
              "RMS beyond the deadband, the rigs' medians (V) | motor reversals/s, the rigs' medians | sliding fraction | "
              "rigs meeting the chatter goal | faults |", "|---|---|---|---|---|---|---|---|---|"]
     laws = list(dict.fromkeys(c["law"] for c in cases if c["rig"] != "ideal plant"))
