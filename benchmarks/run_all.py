@@ -828,6 +828,23 @@ def _commission_lines() -> list[str]:
               f"Rigs the command refused (no trustworthy design, exit 5, or another exit): {len(failed)}"
               + ("" if not failed else " (" + "; ".join(f"rig {e['index']}: {cell(' '.join(e['commission_error'].get('error', [])))}"
                                                           for e in failed) + ")") + ".", ""]
+    starts = [(e["index"], (e.get("identified") or (e.get("commission_error") or {}).get("identified") or {}).get("starts"))
+              for e in r["per_rig"]]
+    restarted = [(i, s) for i, s in starts if s and len(s) > 1]
+    if restarted:
+        lines += ["identify's fit started again (its first ended above 1.3 times the readings' floor) on "
+                  + "; ".join(f"rig {i}: " + ", ".join(f"{1e3 * x['fit_rms']:.2f}" + (" (kept)" if x["chosen"] else "")
+                                                      for x in s) for i, s in restarted)
+                  + " mrad fitted RMS, from each start in turn.", ""]
+    earlier = load("commission_e71c17a")   # before the joint draws and the fit's restarts
+    if earlier:
+        er = earlier["result"]
+        lines += [f"Before the check drew rigs jointly from identify's covariance and the fit started again when it "
+                  f"ended short, `{earlier['command']}` ({earlier['finished']}, {earlier['git']}), the same rigs: "
+                  f"commissioned {er['commissioned']['rigs']} of {er['rigs']}, "
+                  f"{er['commissioned']['rigs_holding_within_goal']} of them within 0.015 rad; refused "
+                  + "; ".join(f"rig {e['index']}: {cell(' '.join(e['commission_error'].get('error', [])))[:160]}..."
+                              for e in er["per_rig"] if e.get("commissioned") is None) + ".", ""]
     return lines
 
 
