@@ -131,7 +131,7 @@ def commission(config_text: str, samples: int, folder: Path) -> tuple[dict[str, 
             said = json.loads(done.stdout)
             refused["identified"] = identified_figures(said.get("identified"))
             refused["check_attempts"] = (said.get("check") or {}).get("attempts")
-        except ValueError:
+        except (ValueError, KeyError, TypeError):   # no JSON, or not the shape expected: the error line stands
             pass
         return refused, "", wall
     return json.loads(done.stdout), (folder / "tuned.yaml").read_text(), wall

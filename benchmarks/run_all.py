@@ -832,10 +832,16 @@ def _commission_lines() -> list[str]:
               for e in r["per_rig"]]
     restarted = [(i, s) for i, s in starts if s and len(s) > 1]
     if restarted:
-        lines += ["identify's fit started again (its first ended above 1.3 times the readings' floor) on "
+        from rip_daemon.identify.fit import RESTART_ABOVE
+
+        lines += [f"identify's fit started again (its first ended above {RESTART_ABOVE:g} times the readings' floor) on "
                   + "; ".join(f"rig {i}: " + ", ".join(f"{1e3 * x['fit_rms']:.2f}" + (" (kept)" if x["chosen"] else "")
                                                       for x in s) for i, s in restarted)
                   + " mrad fitted RMS, from each start in turn.", ""]
+    fractions = [f"rig {e['index']} {f(e['check_fraction'], 2)}" for e in r["per_rig"] if "check_fraction" in e]
+    if fractions:
+        lines += [f"The check's passed fraction on the commissioned rigs ({r['samples']} samples each): "
+                  + ", ".join(fractions) + ".", ""]
     earlier = load("commission_e71c17a")   # before the joint draws and the fit's restarts
     if earlier:
         er = earlier["result"]

@@ -190,6 +190,7 @@ def test_commission_tunes_a_mismatched_rig_and_the_result_loads(tmp_path: Path) 
     v = result["verify"]
     assert v["passed"] and v["swing_up_s"] < 5.0 and v["hold_error_rad"] < 0.05 and v["max_abs_beta_rad"] < 0.3
     assert result["check"]["fraction"] >= 0.98 and "commission 6/6" in done.stderr
+    assert result["check"]["drawn_from"] == "covariance" and result["identified"]["covariance"] is not None
     assert 30 < result["rig_time_s"] < 120     # the rig's own time: experiments and verification, not the host's
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report", "rig.yaml", "tuned.yaml"]   # no temporary left
     assert sorted(p.name for p in report.iterdir()) == ["commission.md", "identification.png", "robustness.png",
@@ -296,7 +297,7 @@ def test_the_check_draws_the_delay_inside_identify_s_interval_not_the_input_s_si
     assert sim.delay_ticks == 0 and sim.io_delay_s == 0.0   # RIG_CONFIG's sim reads one tick late: not used
 
 
-def test_the_check_draws_what_identify_ties_together_together() -> None:
+def test_the_check_draws_together_what_identify_ties_together() -> None:
     """With identify's covariance the check draws the fitted parameters jointly: two the data tie
     together (here the arm's mass and the torque constant, correlation 0.98) stay tied, each
     still spreading over its own interval, and nothing leaves the bounds the fit searched in;
@@ -332,14 +333,16 @@ def test_the_check_draws_what_identify_ties_together_together() -> None:
 
     assert log_corr(together) > 0.9 and abs(log_corr(apart)) < 0.2
     masses = np.log([r["plant"]["arm_mass"] for r in together])
-    assert masses.max() <= upper[m] + 1e-12 and masses.min() < mean[m] - 1.5 * sd[m]
-    assert np.mean(masses >= upper[m] - 1e-12) == pytest.approx(0.16, abs=0.06)   # the clipped upper tail
+    assert masses.max() <= upper[m] and masses.min() < mean[m] - 1.5 * sd[m]
+    assert np.mean(masses >= upper[m] - 0.03) < 0.05   # drawn again, not piled on the bound: a truncated normal
     torques = np.log([r["plant"]["torque_constant"] for r in together])
-    assert torques.std() == pytest.approx(0.3, rel=0.15)
+    assert 0.15 < torques.std() < 0.3   # its own spread, narrowed by the tied mass's truncation above
     assert all(r["arm_coulomb"] == pytest.approx(0.003, abs=0.0001) and r["delay_ticks"] == pytest.approx(1.0, abs=0.01)
                for r in together)
-    for name in ("pendulum_mass", "armature_resistance"):   # given, not fitted: within GIVEN_SPREAD
-        assert all(abs(r["plant"][name] / getattr(plant, name) - 1) <= 0.05 + 1e-12 for r in together)
+    for name in ("pendulum_mass", "armature_resistance"):   # given, not fitted: as given when drawn jointly
+        assert all(r["plant"][name] == getattr(plant, name) for r in together)
+        assert all(abs(r["plant"][name] / getattr(plant, name) - 1) <= 0.05 + 1e-12 for r in apart)
+        assert len({r["plant"][name] for r in apart}) == len(apart)
 
 
 def test_a_covariance_of_another_model_is_refused() -> None:

@@ -121,8 +121,9 @@ def test_the_intervals_hold_the_estimate_and_mostly_the_truth(identified):
 
 def test_the_covariance_is_the_joint_of_the_intervals(identified):
     """--json's `covariance`: the fit vector's (log for the plant's fitted parameters), symmetric
-    and positive semi-definite, each entry's mean +/- 1.96 sd its 95 % interval, the mean inside
-    the fit's bounds, and the parameters it ties together correlated (not a diagonal)."""
+    and of full rank (the jackknife's own is not: fewer segments than parameters), each plant
+    parameter's mean +/- 1.96 sd its 95 % interval (and the upper end of Coulomb, deadband and
+    delay), the mean inside the fit's bounds, and the parameters it ties together correlated."""
     from rip_daemon.identify.model import NAMES
 
     _, _, _, summary, _ = identified
@@ -130,9 +131,10 @@ def test_the_covariance_is_the_joint_of_the_intervals(identified):
     assert cov["coordinates"] == list(NAMES) and cov["log"] == list(FITTED)
     mean, matrix = np.array(cov["mean"]), np.array(cov["matrix"])
     assert matrix.shape == (len(NAMES), len(NAMES)) and np.allclose(matrix, matrix.T)
-    assert np.linalg.eigvalsh(matrix).min() > -1e-9 * np.abs(matrix).max()
-    assert np.all(np.array(cov["lower"]) <= mean) and np.all(mean <= np.array(cov["upper"]))
     sd = np.sqrt(np.diag(matrix))
+    assert np.linalg.eigvalsh(matrix / np.outer(sd, sd)).min() > 0.04   # JOINT_RIDGE 0.05, less rounding
+    assert summary["segments"]["fitted"] - 1 < len(NAMES)   # so the jackknife alone would be singular
+    assert np.all(np.array(cov["lower"]) <= mean) and np.all(mean <= np.array(cov["upper"]))
     for i, name in enumerate(NAMES):
         if name in FITTED:
             assert summary["plant"][name] == pytest.approx(math.exp(mean[i]), rel=1e-9), name

@@ -8,6 +8,7 @@ import json
 import math
 import random
 
+import numpy as np
 import pytest
 
 from furuta import FurutaParameters
@@ -38,20 +39,29 @@ def test_the_floor_is_a_counts_uniform_error_and_the_noise_at_rest():
     assert reading_floor([noisy]).noise == pytest.approx(0.002, rel=0.25)  # from the 100 rest rows
 
 
-def judged(truth: FurutaParameters, rig: dict, effects: Effects, restarts=()):
-    """The shortened experiments on `rig`, and a fit started at the truth (so what it ends at is the
-    model's best, not a local minimum far off), with a small budget and no restarts (they start
-    away from the truth)."""
+PERIOD = 0.005   # config/paper-sim.yaml's
+
+
+def recorded(truth: FurutaParameters, rig: dict) -> list:
+    """The shortened experiments on `rig` (the paper's config on the sim), as identify records them."""
     from rip_daemon.config import load_config
-    from rip_daemon.identify.fit import fit
 
     config = load_config(PAPER_SIM)
+    assert config.period_s == PERIOD
     clock = VirtualClock()
     settings = dataclasses.replace(with_sim_driver(config, initial_state=(0.0, math.pi, 0.0, 0.0)).driver.settings, **rig)
     driver = create_driver("sim", settings, DriverContext(clock=clock.now, voltage_limit=3.0, period_s=config.period_s))
     plan = Plan(swing_s=2.0, excite_s=4.0, resonance_rad_s=math.sqrt(1.5 * 9.8 / truth.pendulum_length))
-    rows = run_experiments(driver, clock.sleep_until, clock.now, config.period_s, plan)
-    return fit([rows], truth, config.period_s, max_nfev=6, start=effects, restarts=restarts)
+    return run_experiments(driver, clock.sleep_until, clock.now, config.period_s, plan)
+
+
+def judged(truth: FurutaParameters, rig: dict, effects: Effects):
+    """The shortened experiments on `rig`, and a fit started at the truth (so what it ends at is the
+    model's best, not a local minimum far off), with a small budget and no restarts (they start
+    away from the truth)."""
+    from rip_daemon.identify.fit import fit
+
+    return fit([recorded(truth, rig)], truth, PERIOD, max_nfev=6, start=effects, restarts=())
 
 
 def family_rig():
@@ -98,21 +108,28 @@ def test_a_rig_with_an_effect_the_model_lacks_does_not_fit(lacking):
 
 
 def test_a_fit_that_ends_short_starts_again_and_keeps_the_lowest_residual():
-    """least_squares is local: a fit ending above RESTART_ABOVE floors (here: a rig with pendulum dry
-    friction, which the model lacks) runs again from each restart, says so in `starts`, and keeps
-    the lowest fitted residual; one that ends near the floor (the family rig) is not rerun."""
-    from rip_daemon.identify.fit import RESTART_ABOVE
+    """least_squares is local: a fit that ends above RESTART_ABOVE floors (here started far off, no
+    deadband and 2.5 periods of delay, on a rig with 0.5 V and one period) runs again from each
+    restart, keeps the lowest fitted residual (here the restart's, not the first), and everything it
+    reports (plant, intervals, joint, held-out residual) is that start's own fit; a fit that ends
+    near the floor is not rerun."""
+    from rip_daemon.identify.fit import RESTART_ABOVE, fit
 
     rig, truth, effects = family_rig()
-    fields = dict(rig.sim_fields(), friction=dataclasses.replace(rig.friction, pendulum_coulomb=0.0004))
-    result = judged(truth, fields, effects, restarts=((1.0, 0.3), (0.3, 1.0)))
-    starts = result.starts
-    assert [(s["deadband"], s["delay_ticks"]) for s in starts[1:]] == [(1.0, 0.3), (0.3, 1.0)]
-    assert starts[0]["fit_rms"] > RESTART_ABOVE * result.residual_rms["floor"]
-    chosen = [s for s in starts if s["chosen"]]
-    assert len(chosen) == 1 and chosen[0]["fit_rms"] == min(s["fit_rms"] for s in starts)
-    assert result.residual_rms["fit"] == chosen[0]["fit_rms"]
-    assert result.evaluations == sum(s["evaluations"] for s in starts)
-    fits = judged(truth, rig.sim_fields(), effects, restarts=((1.0, 0.3),))
-    assert fits.residual_rms["fit"] <= RESTART_ABOVE * fits.residual_rms["floor"]
-    assert len(fits.starts) == 1 and fits.starts[0]["chosen"]
+    rows = recorded(truth, rig.sim_fields())
+    far = dataclasses.replace(effects, deadband=0.0, deadband_negative=0.0, delay_ticks=2.5)
+    restart = (effects.deadband, effects.delay_ticks)
+    result = fit([rows], truth, PERIOD, max_nfev=6, start=far, restarts=(restart,))
+    first, again = result.starts
+    assert first["fit_rms"] > RESTART_ABOVE * result.residual_rms["floor"] and not first["chosen"]
+    assert (again["deadband"], again["delay_ticks"]) == restart and again["chosen"]
+    assert again["fit_rms"] < first["fit_rms"] and result.residual_rms["fit"] == again["fit_rms"]
+    assert result.evaluations == first["evaluations"] + again["evaluations"]
+    alone = fit([rows], truth, PERIOD, max_nfev=6, start=dataclasses.replace(
+        far, deadband=restart[0], deadband_negative=restart[0], delay_ticks=restart[1]), restarts=())
+    assert result.plant == alone.plant and result.effects == alone.effects
+    assert result.confidence == alone.confidence and result.residual_rms == alone.residual_rms
+    assert np.array_equal(result.joint.mean, alone.joint.mean) and result.model_fits == alone.model_fits
+    near = fit([rows], truth, PERIOD, max_nfev=6, start=effects, restarts=(restart,))
+    assert near.residual_rms["fit"] <= RESTART_ABOVE * near.residual_rms["floor"]
+    assert len(near.starts) == 1 and near.starts[0]["chosen"]

@@ -1,10 +1,12 @@
 """Commissioning step 4: the tuned config checked before the motor sees it.
 
 Each sample draws a true rig from identify's joint uncertainty (its `covariance`: the fitted
-parameters, the Coulomb friction, the deadband and the delay together, rip_daemon/identify/joint.py;
-a parameter `identify` does not fit within +/- GIVEN_SPREAD of its given value). Without a
-covariance (an interval too wide to compute) each is drawn inside its own interval. Each sample
-runs the daemon's own loop on the lockstep sim: a balance from near upright with
+parameters, the Coulomb friction, the deadband and the delay together, rip_daemon/identify/joint.py),
+with the parameters identify takes as given at their values: the fitted ones absorb an error in
+them (a wrong Rm moves the fitted Kt), and drawing them apart would undo the ties the joint keeps.
+Without a covariance (CheckSpec.covariance None) every parameter is drawn inside its own interval
+instead, the given ones within +/- GIVEN_SPREAD. Each sample runs the daemon's own loop on the
+lockstep sim: a balance from near upright with
 a 0.5 rad move and back, and (with the swing-up) a swing-up from hanging that must be caught
 within SWING_GOAL_S and still be balancing at the end. A sample passes when both do. Samples are
 seeded by (seed, index), so the verdict does not depend on which worker ran them.
@@ -26,7 +28,7 @@ from rip_daemon.robustness.sampling import VARIED
 from rip_daemon.run.session import with_sim_driver
 from rip_daemon.run.simulate import run_simulation
 from rip_daemon.identify.joint import draw_rig
-from rip_daemon.identify.model import FITTED, MAX_DELAY_TICKS
+from rip_daemon.identify.model import MAX_DELAY_TICKS
 from rip_daemon.schema import validate
 
 GIVEN_SPREAD = 0.05     # +/- share of a parameter identify takes as given (pendulum mass, Km, Rm)
@@ -51,24 +53,20 @@ class CheckSpec:
 
 def draw(spec: CheckSpec, index: int) -> dict[str, Any]:
     """Sample `index`'s true rig: the fitted parameters, friction, deadband and delay drawn together
-    from the fit's covariance (or each inside its interval), the given ones within GIVEN_SPREAD."""
+    from the fit's covariance (the given ones as given), or each inside its interval (the given
+    ones within GIVEN_SPREAD)."""
     rng = np.random.default_rng([spec.seed, index, 7])
     nominal = spec.config.plant
     if spec.covariance is not None:
         plant, effects = draw_rig(spec.covariance, nominal, rng)
-        fitted = {name: getattr(plant, name) for name in FITTED}
+        truth = {name: float(getattr(plant, name)) for name in VARIED}
         coulomb, deadband, delay = effects.arm_coulomb, effects.deadband, effects.delay_ticks
     else:
-        fitted = {}
-    truth = {}
-    for name in VARIED:
-        value = getattr(nominal, name)
-        if name in fitted:
-            truth[name] = float(fitted[name])
-            continue
-        lo, hi = spec.intervals.get(name, (value * (1 - GIVEN_SPREAD), value * (1 + GIVEN_SPREAD)))
-        truth[name] = float(rng.uniform(min(lo, hi), max(lo, hi)))
-    if spec.covariance is None:
+        truth = {}
+        for name in VARIED:
+            value = getattr(nominal, name)
+            lo, hi = spec.intervals.get(name, (value * (1 - GIVEN_SPREAD), value * (1 + GIVEN_SPREAD)))
+            truth[name] = float(rng.uniform(min(lo, hi), max(lo, hi)))
         coulomb = float(rng.uniform(*sorted(spec.coulomb)))
         deadband = float(rng.uniform(*sorted(spec.deadband)))
         low, high = sorted(spec.delay_ticks)   # within what the fit can tell (its bound: identify.model)

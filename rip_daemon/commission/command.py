@@ -28,7 +28,8 @@ class NotTuned(RuntimeError):
 def add_parser(sub: Any, positive_float: Callable[[str], float]) -> None:
     c = sub.add_parser("commission", help="signs, identify, design, check and verify: a tuned config in one command",
                        description="From a rig's config to a tuned one: the sign check, identify, the design, the "
-                                   "check over the identified intervals, the config written, its verification.",
+                                   "check over rigs drawn from the identified uncertainty, the config written, "
+                                   "its verification.",
                        epilog="exit 0 tuned (and verified unless --no-verify); 1 a file could not be written "
                               "(the config or the report); 2 bad input (the command line or the config, refused "
                               "before anything moves); 3 a driver fault; 4 a step stopped on a limit, a sign or zero "
@@ -266,6 +267,10 @@ def _check(tuned: Any, data: dict[str, Any], identified: dict[str, Any], args: a
 
     conf = identified["confidence"]
     intervals = {k: tuple(v) for k, v in conf.items() if k in identified["plant"]}
+    if identified.get("covariance") is None:   # its intervals are not finite either: nothing to draw from
+        raise NotTuned("identify could not compute its joint uncertainty (an entry of its covariance is not "
+                       "finite), so the check has no rigs to draw; a longer excitation or a larger --voltage "
+                       "gives the fit more to go on")
     attempts, retuned = [], []
     steps = [None, *retune_steps()]
     import copy
@@ -294,7 +299,8 @@ def _check(tuned: Any, data: dict[str, Any], identified: dict[str, Any], args: a
         so_far.samples = samples
         so_far.result["check"] = {"samples": len(samples), "passed": sum(s["passed"] for s in samples),
                                   "fraction": fraction, "swing_up": spec.swing_up, "margins": margins(design),
-                                  "seed": args.seed, "attempts": attempts, "retuned": retuned}
+                                  "seed": args.seed, "attempts": attempts, "retuned": retuned,
+                                  "drawn_from": "covariance"}
         say(4, f"{label}: {100 * fraction:.1f} % of {len(samples)} rigs passed")
         if fraction >= PASS_FRACTION:
             return tuned, data, so_far.result["check"], samples

@@ -27,7 +27,7 @@ import scipy.sparse
 
 from furuta import FurutaParameters
 from rip_daemon.identify.batch import lane_parameters, simulate_lanes
-from rip_daemon.identify.intervals import jackknife_covariance
+from rip_daemon.identify.intervals import jackknife_covariance, joint_covariance
 from rip_daemon.identify.judge import ModelFits, judge, reading_floor
 from rip_daemon.identify.model import (FITTED, HISTORY, MAX_DELAY_TICKS, NAMES, Effects, parameters_from,
                                        simulate_segment, theta_from)
@@ -80,10 +80,11 @@ class FitResult:
     segments: tuple[int, int]                   # fitted, held out
     evaluations: int
     model_fits: ModelFits
-    # the fit vector (rip_daemon.identify.model.NAMES) and its covariance scaled so that each
-    # entry's 95 % interval is the one in `confidence`; None when the intervals are not finite
+    # the fit vector (rip_daemon.identify.model.NAMES) and its joint covariance for drawing rigs
+    # (each plant parameter's +/-1.96 sd is its interval in `confidence`); None when not finite
     joint: Optional["JointUncertainty"] = None
-    # each start the fit ran from: deadband, delay_ticks, fit_rms, evaluations, chosen
+    # each start the fit ran from: deadband, delay_ticks, fit_rms, evaluations, budget_spent
+    # (least_squares stopped on max_nfev, not on a tolerance), chosen
     starts: tuple[dict[str, Any], ...] = ()
 
     @property
@@ -239,12 +240,13 @@ def fit(recordings: Sequence[Sequence[Sequence[float]]], given: FurutaParameters
             tried.append((other, solve(other)))
     res = min((r for _, r in tried), key=lambda r: r.cost)
     starts = tuple({"deadband": e.deadband, "delay_ticks": e.delay_ticks, "fit_rms": _rms(r.fun),
-                    "evaluations": int(r.nfev), "chosen": r is res} for e, r in tried)
+                    "evaluations": int(r.nfev), "budget_spent": r.status == 0, "chosen": r is res}
+                   for e, r in tried)
     plant, effects = parameters_from(res.x[:_GLOBAL], given)
     gain = plant.torque_constant / given.torque_constant
     rms_fit = _rms(res.fun)
     held_res = held_out_residuals(plant, effects, held, period_s, given)
-    rms_held = float(np.sqrt(np.mean(held_res ** 2))) if held_res.size else math.nan
+    rms_held = _rms(held_res) if held_res.size else math.nan
     # the fitted residual is optimistic about the model (it was minimised); the held-out one is
     # not: the covariance is scaled by how much larger its mean square is (never narrowed)
     inflation = max(1.0, (rms_held / rms_fit) ** 2) if math.isfinite(rms_held) and rms_fit > 0 else 1.0
@@ -280,15 +282,16 @@ def _exp(v: float) -> float:
 def _intervals(res: Any, segments: Sequence[Segment], gain: float,
                inflation: float = 1.0) -> tuple[dict[str, tuple[float, float]], Optional[np.ndarray]]:
     """95 % intervals of every reported quantity (the fit vector's, and the gain, the stiction and
-    the motor-side offset derived from it), and the fit vector's covariance scaled to those
-    intervals (a normal's 95 % at +/-1.96 sd is the interval's Student t quantile), or None."""
+    the motor-side offset derived from it), and the fit vector's joint covariance for drawing
+    (intervals.joint_covariance), scaled so that a normal's +/-1.96 sd is the interval's Student t
+    quantile; None when an entry is not finite."""
     jac = res.jac.toarray() if scipy.sparse.issparse(res.jac) else np.asarray(res.jac)
     rows, cols, row = [], [], 0
     for i, seg in enumerate(segments):
         rows.append(slice(row, row + 2 * len(seg.volts)))
         cols.append(slice(_GLOBAL + 2 * i, _GLOBAL + 2 * i + 2))
         row += 2 * len(seg.volts)
-    cov, q = jackknife_covariance(jac, res.fun, rows, cols, _GLOBAL, res.fun.size - res.x.size)
+    cov, q, textbook = jackknife_covariance(jac, res.fun, rows, cols, _GLOBAL, res.fun.size - res.x.size)
     cov = cov * inflation
     x = res.x
     sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
@@ -308,8 +311,8 @@ def _intervals(res: Any, segments: Sequence[Segment], gain: float,
     motor = gain * x[o]
     sd_motor = gain * math.sqrt(max(cov[o, o] + x[o] ** 2 * cov[k, k] + 2 * x[o] * cov[o, k], 0.0))
     out["offset"] = (float(motor - q * sd_motor), float(motor + q * sd_motor))
-    scaled = cov * (q / _NORMAL_95) ** 2 if math.isfinite(q) else None
-    return out, scaled if scaled is not None and np.all(np.isfinite(scaled)) else None
+    joint = joint_covariance(cov, textbook) * (q / _NORMAL_95) ** 2
+    return out, joint if np.all(np.isfinite(joint)) else None
 
 
 def describe(result: FitResult, given: Optional[FurutaParameters] = None) -> dict[str, Any]:

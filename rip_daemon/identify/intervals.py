@@ -24,8 +24,9 @@ import scipy.stats
 
 
 def jackknife_covariance(jac: np.ndarray, residuals: np.ndarray, rows: Sequence[slice], rate_cols: Sequence[slice],
-                         n_global: int, dof: int) -> tuple[np.ndarray, float]:
-    """(covariance of the first n_global parameters, the two-sided 95 % quantile to use).
+                         n_global: int, dof: int) -> tuple[np.ndarray, float, np.ndarray]:
+    """(covariance of the first n_global parameters, the two-sided 95 % quantile to use, the
+    textbook covariance s^2 (J'J)^-1 of the same parameters).
 
     jac: the dense Jacobian at the optimum; rows[g]: segment g's residual rows; rate_cols[g]:
     its own starting-rate columns; dof: residuals minus parameters (for the textbook figure)."""
@@ -52,4 +53,26 @@ def jackknife_covariance(jac: np.ndarray, residuals: np.ndarray, rows: Sequence[
     cov = cov + np.diag(var - np.diag(cov))     # the larger spread on the diagonal
     cov = cov / np.outer(scale, scale)
     quantile = float(scipy.stats.t.ppf(0.975, max(clusters - 1, 1))) if clusters >= 2 else math.inf
-    return cov, quantile
+    return cov, quantile, textbook / np.outer(scale, scale)
+
+
+# the share of independent spread every direction of the joint keeps (see joint_covariance)
+JOINT_RIDGE = 0.05
+
+
+def joint_covariance(cov: np.ndarray, textbook: np.ndarray, ridge: float = JOINT_RIDGE) -> np.ndarray:
+    """A full-rank joint for drawing: each parameter's spread from `cov` (the jackknife's), their
+    correlation from the textbook covariance, shrunk by `ridge` toward independence.
+
+    G segments give the jackknife's covariance a rank of at most G - 1 (fewer than the fit's 13
+    parameters), so its correlation would pin combinations only because there were few segments.
+    The information matrix J'J says which combinations the replay is sensitive to at every
+    residual, and is of full rank wherever the data say anything; the ridge keeps a combination
+    the data pin from being drawn as exactly pinned."""
+    sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    tb_sd = np.sqrt(np.clip(np.diag(textbook), 0.0, None))
+    known = tb_sd > 0.0
+    corr = np.eye(len(sd))
+    corr[np.ix_(known, known)] = textbook[np.ix_(known, known)] / np.outer(tb_sd[known], tb_sd[known])
+    corr = (1.0 - ridge) * np.clip(corr, -1.0, 1.0) + ridge * np.eye(len(sd))
+    return corr * np.outer(sd, sd)
