@@ -125,11 +125,11 @@ def test_a_fit_that_ends_short_starts_again_and_keeps_the_lowest_residual():
     assert (again["deadband"], again["delay_ticks"]) == restart and again["chosen"]
     assert again["fit_rms"] < first["fit_rms"] and result.residual_rms["fit"] == again["fit_rms"]
     assert result.evaluations == first["evaluations"] + again["evaluations"]
+    # the restart's start alone: it ends near the floor, so its own restart (the far one) never runs
     alone = fit([rows], truth, PERIOD, max_nfev=6, start=dataclasses.replace(
-        far, deadband=restart[0], deadband_negative=restart[0], delay_ticks=restart[1]), restarts=())
+        far, deadband=restart[0], deadband_negative=restart[0], delay_ticks=restart[1]), restarts=((0.0, 2.5),))
+    assert alone.residual_rms["fit"] <= RESTART_ABOVE * alone.residual_rms["floor"]
+    assert len(alone.starts) == 1 and alone.starts[0]["chosen"]
     assert result.plant == alone.plant and result.effects == alone.effects
     assert result.confidence == alone.confidence and result.residual_rms == alone.residual_rms
     assert np.array_equal(result.joint.mean, alone.joint.mean) and result.model_fits == alone.model_fits
-    near = fit([rows], truth, PERIOD, max_nfev=6, start=effects, restarts=(restart,))
-    assert near.residual_rms["fit"] <= RESTART_ABOVE * near.residual_rms["floor"]
-    assert len(near.starts) == 1 and near.starts[0]["chosen"]
