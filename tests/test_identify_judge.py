@@ -119,14 +119,14 @@ def test_a_fit_that_ends_short_starts_again_and_keeps_the_lowest_residual():
     rows = recorded(truth, rig.sim_fields())
     far = dataclasses.replace(effects, deadband=0.0, deadband_negative=0.0, delay_ticks=2.5)
     restart = (effects.deadband, effects.delay_ticks)
-    result = fit([rows], truth, PERIOD, max_nfev=6, start=far, restarts=(restart,))
+    result = fit([rows], truth, PERIOD, max_nfev=3, start=far, restarts=(restart,))
     first, again = result.starts
     assert first["fit_rms"] > RESTART_ABOVE * result.residual_rms["floor"] and not first["chosen"]
     assert (again["deadband"], again["delay_ticks"]) == restart and again["chosen"]
     assert again["fit_rms"] < first["fit_rms"] and result.residual_rms["fit"] == again["fit_rms"]
     assert result.evaluations == first["evaluations"] + again["evaluations"]
     # the restart's start alone: it ends near the floor, so its own restart (the far one) never runs
-    alone = fit([rows], truth, PERIOD, max_nfev=6, start=dataclasses.replace(
+    alone = fit([rows], truth, PERIOD, max_nfev=3, start=dataclasses.replace(
         far, deadband=restart[0], deadband_negative=restart[0], delay_ticks=restart[1]), restarts=((0.0, 2.5),))
     assert alone.residual_rms["fit"] <= RESTART_ABOVE * alone.residual_rms["floor"]
     assert len(alone.starts) == 1 and alone.starts[0]["chosen"]
