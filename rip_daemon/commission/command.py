@@ -43,8 +43,9 @@ def add_parser(sub: Any, positive_float: Callable[[str], float]) -> None:
     c.add_argument("--json", action="store_true", help="print the whole result as JSON")
     c.add_argument("--report", metavar="DIR", help="write DIR/commission.md and its figures (needs the `plot` extra)")
     c.add_argument("--no-verify", action="store_true", help="stop after writing the config (nothing more is driven)")
-    c.add_argument("--no-swing-up", action="store_true", help="no swing-up: verification waits for a hand")
-    c.add_argument("--voltage", type=positive_float, default=3.0, help="most the experiments may command, V (3)")
+    c.add_argument("--no-swing-up", action="store_true", help="no swing-up: none designed, the check balances only, "
+                   "and verification waits for a hand (the way on for a rig the voltage cannot pump to the top)")
+    c.add_argument("--voltage", type=positive_float, default=3.0, help="the largest voltage the experiments may command, V (3)")
     c.add_argument("--arm-limit", type=positive_float, default=1.0,
                    help="rad either side of the start in the experiments (1.0)")
     c.add_argument("--samples", type=int, default=200, help="rigs the check draws from the identified uncertainty (200)")
@@ -167,6 +168,8 @@ def _commission(args: argparse.Namespace, config: Any, so_far: _SoFar) -> int:
         result["verify"] = _verify(tuned, swing_up=not args.no_swing_up)
         verify_rows = result["verify"].pop("rows", None)
         rig_s += result["verify"]["ticks"] * config.period_s
+    else:
+        say(6, "verification not run (--no-verify): nothing more is driven")
     result["rig_time_s"] = rig_s
     if args.report:
         from rip_daemon.commission.report import write_report
@@ -207,7 +210,7 @@ def _check_signs(config: Any, voltage: float) -> Any:
 
 
 def _identify(config: Any, args: argparse.Namespace) -> tuple[list[Any], Any, dict[str, Any]]:
-    from rip_daemon.identify.command import IdentifyStopped, record
+    from rip_daemon.identify.command import FITTING, IdentifyStopped, record
     from rip_daemon.identify.fit import describe, fit
 
     options = argparse.Namespace(voltage=args.voltage, arm_limit=args.arm_limit, record=None)
@@ -215,6 +218,7 @@ def _identify(config: Any, args: argparse.Namespace) -> tuple[list[Any], Any, di
         recordings = [record(config, options)]
     except IdentifyStopped as exc:
         raise _Stopped(str(exc)) from None
+    print(FITTING, file=sys.stderr)
     try:
         result = fit(recordings, config.plant, config.period_s)
     except ValueError as exc:

@@ -23,6 +23,9 @@ class IdentifyStopped(RuntimeError):
     """An experiment stopped on a safety limit after it had driven the motor (exit 4)."""
 
 
+# said before the fit, which prints nothing for a minute or two (more when it starts again)
+FITTING = "identify: fitting the model to the recording (a minute or two of CPU; --json's starts say how it went)"
+
 def add_parser(sub: Any, positive_float: Callable[[str], float]) -> None:
     i = sub.add_parser("identify", help="measure the rig: experiments with the pendulum hanging, then a fit")
     i.add_argument("--config", required=True, help="the rig's config: its driver runs the experiments; its plant: "
@@ -30,11 +33,12 @@ def add_parser(sub: Any, positive_float: Callable[[str], float]) -> None:
     i.add_argument("--record", metavar="OUT.csv", help="also write the experiments' recording (t, alpha, beta, u)")
     i.add_argument("--from", dest="sources", metavar="RUN.csv", nargs="+",
                    help="fit these recordings instead of running experiments (nothing is driven)")
-    i.add_argument("--voltage", type=positive_float, default=3.0, help="most the experiments may command, V (3)")
+    i.add_argument("--voltage", type=positive_float, default=3.0, help="the largest voltage the experiments may command, V (3)")
     i.add_argument("--arm-limit", type=positive_float, default=1.0,
                    help="rad either side of the start; beyond it the experiment stops at once at 0 V (1.0)")
-    i.add_argument("--json", action="store_true", help="print plant, friction, amplifier, delay_ticks, confidence, "
-                   "residual_rms, model_fits")
+    i.add_argument("--json", action="store_true", help="print plant, friction, amplifier, delay_ticks, compensation, "
+                   "confidence, covariance, residual_rms, model_fits, segments, evaluations, starts "
+                   "(docs/identification.md)")
     i.add_argument("-o", "--output", metavar="plant.yaml", help="write the plant: block and suggestions as YAML")
     i.add_argument("--png", metavar="FIT.png", help="draw measured against modelled (needs the `plot` extra)")
 
@@ -65,6 +69,7 @@ def run(args: argparse.Namespace, load_config: Callable[[str], Any]) -> int:
             return EXIT_INTERRUPTED
     from rip_daemon.identify.fit import describe, fit  # scipy: after bad recordings are refused
 
+    print(FITTING, file=sys.stderr)
     try:
         result = fit(recordings, config.plant, config.period_s)
     except ValueError as exc:
