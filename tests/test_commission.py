@@ -191,6 +191,7 @@ def test_commission_tunes_a_mismatched_rig_and_the_result_loads(tmp_path: Path) 
     assert v["passed"] and v["swing_up_s"] < 5.0 and v["hold_error_rad"] < 0.05 and v["max_abs_beta_rad"] < 0.3
     assert result["check"]["fraction"] >= 0.98 and "commission 6/6" in done.stderr
     assert result["check"]["drawn_from"] == "covariance" and result["identified"]["covariance"] is not None
+    assert "identify: fitting the model" in done.stderr   # said before the fit's silent minute
     assert 30 < result["rig_time_s"] < 120     # the rig's own time: experiments and verification, not the host's
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report", "rig.yaml", "tuned.yaml"]   # no temporary left
     assert sorted(p.name for p in report.iterdir()) == ["commission.md", "identification.png", "robustness.png",
