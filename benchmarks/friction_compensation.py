@@ -161,10 +161,10 @@ def run_one(args: tuple) -> dict:
                               integral=IntegralConfig(law["integral"]) if law.get("integral") else None)
     if "Q" in law:
         ctl = dataclasses.replace(ctl, lqr=dataclasses.replace(ctl.lqr, Q=list(law["Q"])))
-    step = dataclasses.replace(base.reference.steps[0], at=0.0, amplitude=1.0)
-    reference = dataclasses.replace(base.reference, steps=(step,))
     if "observer" in law:
         ctl = dataclasses.replace(ctl, observer=dataclasses.replace(ctl.observer, poles=list(law["observer"])))
+    step = dataclasses.replace(base.reference.steps[0], at=0.0, amplitude=1.0)
+    reference = dataclasses.replace(base.reference, steps=(step,))
     if "shaping" in law:
         reference = dataclasses.replace(reference, shaping=ShapingConfig(**law["shaping"]))
     config = dataclasses.replace(base, controller=ctl, reference=reference)
@@ -251,10 +251,11 @@ def main() -> None:
     seeds = [seed0 * 1000 + k for k in range(args.runs)]
     frozen = args.frozen_rules == "on"
     jobs: list[tuple[str, str, tuple]] = []
-    for k in range(args.runs):  # the ideal plant, plain LQR: the reference for the chatter goal
-        jobs.append(("plain LQR", "ideal plant", (IDEAL, None, starts[k], seeds[k], frozen)))
-    for k in range(args.runs):  # and with a faster observer: where the quantised hold's floor comes from
-        jobs.append((IDEAL_FAST_NAME, "ideal plant", (IDEAL_FAST, None, starts[k], seeds[k], frozen)))
+    # the ideal plant, plain LQR: the reference for the chatter goal; and with a faster observer:
+    # where the quantised hold's floor comes from
+    for name, law in (("plain LQR", IDEAL), (IDEAL_FAST_NAME, IDEAL_FAST)):
+        for k in range(args.runs):
+            jobs.append((name, "ideal plant", (law, None, starts[k], seeds[k], frozen)))
     for name in chosen:
         for rig in rig_list:
             for k in range(args.runs):

@@ -304,6 +304,7 @@ def test_the_check_draws_together_what_identify_ties_together() -> None:
     still spreading over its own interval, and nothing leaves the bounds the fit searched in;
     drawn inside each interval alone, the same two are unrelated (the rigs the recordings rule out)."""
     from rip_daemon.commission.check import CheckSpec, draw
+    from rip_daemon.identify.fit import JointUncertainty
     from rip_daemon.identify.model import FITTED, NAMES, theta_from, Effects
 
     config = parse_config(RIG_CONFIG)
@@ -318,8 +319,7 @@ def test_the_check_draws_together_what_identify_ties_together() -> None:
     corr[m, k] = corr[k, m] = 0.98
     lower, upper = mean - 10.0, mean + 10.0
     upper[m] = mean[m] + 0.3     # one sd above: a bound the draws must respect
-    covariance = {"coordinates": list(NAMES), "log": list(FITTED), "mean": mean.tolist(),
-                  "matrix": (corr * np.outer(sd, sd)).tolist(), "lower": lower.tolist(), "upper": upper.tolist()}
+    covariance = JointUncertainty(mean=mean, covariance=corr * np.outer(sd, sd), lower=lower, upper=upper).as_dict()
     intervals = {name: (math.exp(mean[i] - 1.96 * sd[i]), math.exp(mean[i] + 1.96 * sd[i]))
                  for i, name in enumerate(NAMES) if name in FITTED}
     joint = CheckSpec(config=config, intervals=intervals, coulomb=(0.002, 0.004), deadband=(0.5, 0.7), seed=3,

@@ -26,6 +26,7 @@ class IdentifyStopped(RuntimeError):
 # said before the fit, which prints nothing for a minute or two (more when it starts again)
 FITTING = "identify: fitting the model to the recording (a minute or two of CPU; --json's starts say how it went)"
 
+
 def add_parser(sub: Any, positive_float: Callable[[str], float]) -> None:
     i = sub.add_parser("identify", help="measure the rig: experiments with the pendulum hanging, then a fit")
     i.add_argument("--config", required=True, help="the rig's config: its driver runs the experiments; its plant: "
