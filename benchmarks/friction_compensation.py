@@ -8,6 +8,9 @@ start state; the lockstep sim, 2048-count encoders). A 1 rad step at t = 0, then
   deadband (what reaches the motor, read from the simulated amplifier, so device-side), and how
   often a second the motor's voltage and the written voltage reverse sign;
 - the first fault, if any.
+The frozen-encoder fault rules are out of the way unless `--frozen-rules on` (here only the hold
+is measured); the breakaway probe (`limits.stuck_arm_probe`, rip_daemon/safety/breakaway_probe.py)
+runs as configured either way, since it changes what the motor gets.
 Each figure is reported as median, min, max and p95 over the runs; a case meets the hold goal when
 the p95 of the error is at most 0.01 rad, every run's max |beta| at most 0.12 rad and no run
 faults; the chatter goal when the median RMS beyond the deadband is at most twice the ideal
@@ -83,6 +86,8 @@ def laws(base) -> dict[str, dict]:
     }
     out.update(extra_laws(base))
     out["the shipped config's law (learnt, rate 3, rest threshold 0.4 V)"] = {"compensation": shipped}
+    out["the shipped law without the breakaway probe (limits.stuck_arm_probe 0)"] = {
+        "compensation": shipped, "limits": {"stuck_arm_probe": 0.0}}
     out["the shipped law started from 75 % of the config's friction and deadband"] = {
         "compensation": dataclasses.replace(shipped, coulomb=0.75 * shipped.coulomb, deadband=0.75 * shipped.deadband)}
     return out
@@ -156,6 +161,8 @@ def run_one(args: tuple) -> dict:
     if not frozen_rules:  # issue 20 section 5's (another part): here only the hold is measured
         base = dataclasses.replace(base, limits=dataclasses.replace(base.limits, frozen_time=100.0,
                                                                     frozen_residual=100.0))
+    if "limits" in law:
+        base = dataclasses.replace(base, limits=dataclasses.replace(base.limits, **law["limits"]))
     comp = law.get("compensation")
     ctl = dataclasses.replace(base.controller, compensation=comp,
                               integral=IntegralConfig(law["integral"]) if law.get("integral") else None)
@@ -202,6 +209,7 @@ def run_one(args: tuple) -> dict:
         "motor_reversals_per_s": reversals([r[5] for r in chat]) / span if ok and chat else None,
         "written_reversals_per_s": reversals([r[4] for r in chat]) / span if ok and chat else None,
         "sliding_fraction": sum(r[6] != 0.0 for r in chat) / len(chat) if ok and chat else None,
+        "stuck_arm_probes_per_s": s.loop.supervisor.stuck_arm_probes / SECONDS,
     }
 
 
@@ -225,7 +233,8 @@ def summarise(runs: list[dict]) -> dict:
            "rms_beyond_deadband_v": spread([r["rms_beyond_deadband_v"] for r in runs], 3),
            "motor_reversals_per_s": spread([r["motor_reversals_per_s"] for r in runs], 1),
            "written_reversals_per_s": spread([r["written_reversals_per_s"] for r in runs], 1),
-           "sliding_fraction": spread([r["sliding_fraction"] for r in runs], 2)}
+           "sliding_fraction": spread([r["sliding_fraction"] for r in runs], 2),
+           "stuck_arm_probes_per_s": spread([r["stuck_arm_probes_per_s"] for r in runs], 2)}
     out["hold_goal_met"] = bool(not faults and err is not None and err["p95"] <= GOAL_ERROR
                                 and beta["max"] <= GOAL_BETA)
     return out
@@ -238,7 +247,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--laws", default="", help="law names separated by ; (default: all)")
     ap.add_argument("--frozen-rules", choices=("on", "off"), default="off",
-                    help="the frozen-encoder rules as configured (on) or out of the way (off, the default)")
+                    help="the frozen-encoder fault rules as configured (on) or out of the way (off, the default; "
+                         "the breakaway probe runs as configured either way)")
     ap.add_argument("--rig-limit", type=int, default=0, help="only the first N rigs (development)")
     args = ap.parse_args()
     started = time.perf_counter()

@@ -124,6 +124,7 @@ def normal_run(config: Config, seconds: float) -> dict[str, Any]:
     return {"balanced_s": round(holds.balanced_ticks * config.period_s, 2),
             "longest_hold_s": round(holds.longest, 3), "longest_both_held_s": round(holds.longest_both, 3),
             "false_trip": bool(first and first.kind.key == "frozen_encoder"),
+            "stuck_arm_probes": s.loop.supervisor.stuck_arm_probes,
             "fault": first.reason if first else None}
 
 
@@ -218,6 +219,7 @@ def family(base: Config, seed: int, args, frictional: bool) -> dict[str, Any]:
         "false_trips": sum(r["false_trip"] for r in every),
         "false_trips_in_the_schedule_runs": sum(r["false_trip"] for r in runs),
         "balanced_h": round(sum(r["balanced_s"] for r in every) / 3600.0, 3),
+        "stuck_arm_probes": sum(r["stuck_arm_probes"] for r in every),
         "longest_hold_s": max(r["longest_hold_s"] for r in every),
         "longest_both_held_s": max(r["longest_both_held_s"] for r in every),
         "other_faults": [{"rig": r["rig"], "fault": r["fault"]} for r in every if r["fault"] and not r["false_trip"]],
@@ -262,6 +264,9 @@ def main() -> None:
                        "frozen_residual_rad": base.limits.frozen_residual},
             "false_trips": sum(s["false_trips"] for s in sets),
             "balanced_h": round(sum(s["balanced_h"] for s in sets), 3),
+            "stuck_arm_probes": sum(s["stuck_arm_probes"] for s in sets),
+            "stuck_arm_probes_per_balanced_minute": round(sum(s["stuck_arm_probes"] for s in sets) / max(
+                60.0 * sum(s["balanced_h"] for s in sets), 1e-9), 2),
             "longest_hold_s": max(s["longest_hold_s"] for s in sets),
             "longest_both_held_s": max(s["longest_both_held_s"] for s in sets),
             "detection_summary": detection_summary(pooled),

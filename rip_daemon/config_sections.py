@@ -160,6 +160,10 @@ class LimitsConfig(Section):
     # still (rip_daemon/safety/pendulum_check.py); docs/design.md gives the normal residuals and
     # the detection times this default was chosen from.
     frozen_residual: Positive = 0.005
+    # s both counts may stand still while balancing on an arm the compensation says can stick
+    # before the voltage is ramped until the arm moves, so that a frozen pendulum encoder shows
+    # (rip_daemon/safety/breakaway_probe.py; docs/design.md gives the figures); 0: never
+    stuck_arm_probe: NonNegative = 0.3
     max_jump: Positive = 0.5           # rad in one tick
 
 

@@ -63,6 +63,7 @@ def run_simulation(config: Config, *, duration: Optional[float] = None, plant: O
         "swing_up_s": sup.first_catch_t,
         "catches": sup.catches,
         "falls": sup.falls,
+        "stuck_arm_probes": sup.stuck_arm_probes,
     }
     result.update(loop.summary.as_dict())
     result["telemetry"] = telemetry_path

@@ -32,8 +32,8 @@ from rip_daemon.safety.hold import HoldTimer
 from rip_daemon.safety.readings import implausible_reading
 from rip_daemon.safety.stall import StallRule, StallWatch
 from rip_daemon.safety.timing import TimingChecks
+from rip_daemon.safety.frozen_rules import FrozenEncoderRules
 from rip_daemon.safety.pendulum_check import FrozenPendulumCheck
-from rip_daemon.safety.still_count import StillCountClock
 
 _RATE_FILTER_S = 0.05  # time constant of the "held still" rate estimate
 _ATTEMPT_WINDOW_S = 60.0  # swing_up.max_attempts_per_minute counts the starts in this window
@@ -85,13 +85,9 @@ class Supervisor(TimingChecks):
         self._upright = HoldTimer()   # upright and still, for engaging by hand
         self._hanging = HoldTimer()   # hanging and still, for starting a swing-up
         self._fault_until = 0.0
-        # the pendulum count's hold; arm_may_stick: the config's friction may hold the arm (still_count.py)
-        self._beta_still = StillCountClock(limits.frozen_time, period_s, limits.frozen_voltage if arm_may_stick else 0.0,
-                                           pendulum_check.eq.growth_rate if pendulum_check is not None else None)
-        self._alpha_still_since = 0.0
-        self._pendulum_check = pendulum_check  # the model-based frozen-pendulum check, if any
+        # the frozen-encoder rules; arm_may_stick: the config's friction may hold the arm
+        self._frozen_rules = FrozenEncoderRules(limits, period_s, pendulum_check, arm_may_stick)
         self._irregular_sample = False  # this tick's reading is held or late: the check skips it
-        self._check_restart = True      # ... and starts its fit afresh at the next regular one
         self._swing = swing_up
         self._swing_allowed = swing_up is not None  # on_fall: wait ends it at the first fall
         self._swing_starts: deque[float] = deque()
@@ -156,9 +152,10 @@ class Supervisor(TimingChecks):
             db_rate = db / self.period_s
             frozen = None
             if self.state is State.BALANCING:
-                frozen = self._frozen(t, alpha, beta, da, db, u_applied)
+                frozen = self._frozen_rules.balancing(t, alpha, beta, da, db, u_applied,
+                                                      self._irregular_sample, str(self.state))
             elif self.state is State.SWINGING_UP:
-                frozen = self._frozen_counts(t, da, db, u_applied)
+                frozen = self._frozen_rules.counts(t, da, db, u_applied, str(self.state))
             if frozen is not None:
                 return self.fault(t, FaultKind.FROZEN_ENCODER, frozen)
         if self.state is State.FAULT:
@@ -230,13 +227,18 @@ class Supervisor(TimingChecks):
 
     def output(self, t: float, u: float) -> float:
         """The voltage that may be written now: the controller's `u` while balancing or swinging
-        up, else 0 V."""
+        up (while balancing with a breakaway probe due, the probe's ramp), else 0 V."""
         if self.state is not State.BALANCING and self.state is not State.SWINGING_UP:
             return 0.0
         if not math.isfinite(u):
             self.fault(t, FaultKind.NON_FINITE_OUTPUT, f"the controller asked for {u!r} V")
             return 0.0
-        return u
+        return self._frozen_rules.shape(u) if self.state is State.BALANCING else u
+
+    @property
+    def stuck_arm_probes(self) -> int:
+        """Breakaway ramps started so far (0 when the config's arm cannot stick)."""
+        return self._frozen_rules.probes
 
     def move_refusal(self, angle: float, start: float, shaped: bool, alpha: float = math.nan,
                      r: float = math.nan) -> Optional[str]:
@@ -289,9 +291,7 @@ class Supervisor(TimingChecks):
     # ----- helpers ---------------------------------------------------------------------
     def _engage(self, t: float, why: str) -> None:
         self.engaged_at = t
-        self._alpha_still_since = t
-        self._beta_still.restart(t)
-        self._check_restart = True
+        self._frozen_rules.restart(t)
         self._change(State.BALANCING, why)
 
     def _start_swing(self, t: float, why: str) -> State:
@@ -306,8 +306,7 @@ class Supervisor(TimingChecks):
                               f"(controller.swing_up.max_attempts_per_minute {allowed})")
         starts.append(t)
         self._swing_started = t
-        self._alpha_still_since = t
-        self._beta_still.restart(t)
+        self._frozen_rules.restart(t)
         self._upright.since = None
         self._change(State.SWINGING_UP, why)
         return self.state
@@ -357,42 +356,6 @@ class Supervisor(TimingChecks):
         w = self.period_s / (_RATE_FILTER_S + self.period_s)
         self._rate_a += w * (da / self.period_s - self._rate_a)
         self._rate_b += w * (db / self.period_s - self._rate_b)
-
-    def _frozen(self, t: float, alpha: float, beta: float, da: float, db: float, u_applied: float) -> Optional[str]:
-        """What is frozen when an encoder has stopped counting, else None.
-
-        An upright pendulum is unstable, so its count cannot stay the same for long while it
-        is balanced, nor while the arm's motion drags it away (`pendulum_check`); the arm count
-        cannot stay the same while a large voltage drives the motor.
-        """
-        lim = self.limits
-        check = self._pendulum_check
-        if check is not None:
-            if self._irregular_sample:
-                self._check_restart = True
-            elif db != 0.0 or self._check_restart:
-                check.restart(alpha, beta)
-                self._check_restart = False
-            else:
-                moved = check.add(alpha)
-                if moved > lim.frozen_residual:
-                    return (f"the pendulum count has not changed for {check.held_for:.3f} s while the "
-                            f"arm's motion says the pendulum moved {moved:.4f} rad "
-                            f"(limits.frozen_residual {lim.frozen_residual:g})")
-        return self._frozen_counts(t, da, db, u_applied)
-
-    def _frozen_counts(self, t: float, da: float, db: float, u_applied: float) -> Optional[str]:
-        """The count rules: a count that stands still for frozen_time while the motor is driven."""
-        lim = self.limits
-        pendulum = self._beta_still.tick(t, da, db, u_applied, str(self.state))
-        if da != 0.0 or abs(u_applied) < lim.frozen_voltage:
-            self._alpha_still_since = t
-        if pendulum is not None:
-            return pendulum
-        if t - self._alpha_still_since >= lim.frozen_time - 1e-9:
-            return (f"the arm count has not changed for {lim.frozen_time:g} s "
-                    f"while |u| >= {lim.frozen_voltage:g} V")
-        return None
 
     def _change(self, new: State, why: str) -> None:
         old, self.state = self.state, new
