@@ -36,7 +36,7 @@ def test_status_then_stop_over_the_socket(tmp_path):
     daemon = spawn("start", "--config", str(cfg))
     try:
         st = wait_for_state(sock, ("balancing",))
-        for key in ("state", "t", "alpha", "beta", "u", "r", "fault", "timing"):
+        for key in ("state", "t", "alpha", "beta", "u", "r", "fault", "timing", "missed_readings", "stuck_arm_probes"):
             assert key in st
         assert set(st["timing"]) >= {"rate_hz", "ticks", "overruns", "latency_us_p50", "latency_us_p99",
                                      "latency_us_max", "compute_us_p99"}

@@ -1,7 +1,7 @@
 """The frozen-pendulum count rule on an arm that stiction may hold (rip_daemon/safety/still_count.py):
 a balanced pendulum on a stuck arm is not a frozen encoder for longer than frozen_time, a moving or
 hard-driven arm is judged as before, and a freeze on a frictional rig is still caught, within
-0.5 s or as soon as the arm moves again (docs/design.md: before then no rule can tell)."""
+0.5 s (a stuck arm is freed by the breakaway probe: docs/design.md)."""
 
 from __future__ import annotations
 
@@ -141,10 +141,9 @@ FREEZES = (0.9, 1.35, 1.8, 2.3)  # s: through a step and its hold
 
 
 def test_a_frozen_pendulum_encoder_on_a_frictional_rig_is_caught(friction_config):
-    """Caught within 0.5 s of the freeze, or (an arm stiction holds: the readings then are a
-    balanced pendulum's, no rule can tell) within 0.15 s of the arm's count first changing after
-    it; the motor cut from that tick (the sim's voltage), most within 0.3 s
-    (benchmarks/frozen_encoder_rigs.py measures the distribution over the family)."""
+    """Caught within 0.5 s of the freeze (on an arm stiction holds, once the breakaway probe has
+    freed it: tests/test_breakaway_probe.py), the motor cut from that tick (the sim's voltage),
+    most within 0.3 s (benchmarks/frozen_encoder_rigs.py measures the distribution over the family)."""
     within = 0
     for rig in RIGS:
         for at in FREEZES[::2] if rig is RIGS[1] else FREEZES[1::2]:
@@ -161,9 +160,7 @@ def test_a_frozen_pendulum_encoder_on_a_frictional_rig_is_caught(friction_config
             s.run(at + 1.5)
             first = s.loop.supervisor.first
             assert first is not None and first.kind is FaultKind.FROZEN_ENCODER, (rig, at, first)
-            after = [r for r in rows if r[0] >= at - 1e-9]
-            moved = next((r[0] for r in after if r[1] != after[0][1]), math.inf)
-            assert at < first.t <= max(at + 0.5, moved + 0.15) + 1e-9, (rig, at, first.t, moved)
+            assert at < first.t <= at + 0.5 + 1e-9, (rig, at, first.t)
             assert all(v == 0.0 for t, v in ((r[0], r[2]) for r in rows) if t >= first.t - 1e-9), (rig, at)
             within += first.t <= at + 0.3 + 1e-9
     assert within >= 3
