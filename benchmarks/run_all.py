@@ -319,6 +319,7 @@ def render() -> str:
                   f"{r['identical_results']}; balanced {100 * r['balanced_fraction']:.1f} %. Goal (<= 60 s, >= 1.7x): "
                   f"{'met' if r['meets_goal'] else 'not met'}.", ""]
     lines += _frozen_rigs_section(load("frozen_encoder_rigs"))
+    lines += _frozen_rigs_section(load("frozen_encoder_rigs_3a07d2e"), before=True)  # before the breakaway probe
     lines += _frozen_rigs_section(load("frozen_encoder_rigs_old_rule"), old=True)
     lines += _frozen_rigs_section(load("frozen_encoder_rigs_old_rule_margin"), old=True)
     rec = load("friction_compensation")
@@ -479,13 +480,17 @@ def _identify_lines(rec: dict | None) -> list[str]:
     return lines
 
 
-def _frozen_rigs_section(rec: dict | None, old: bool = False) -> list[str]:
+def _frozen_rigs_section(rec: dict | None, old: bool = False, before: bool = False) -> list[str]:
     """The frozen-encoder rules over the rig families: false trips, the detection distributions
-    (`old`: the same rigs under the count rule as it was before issue 20, to compare)."""
+    (`old`: the same rigs under the count rule as it was before issue 20; `before`: the record
+    from before the breakaway probe; both to compare)."""
     if not rec:
         return []
     r = rec["result"]
-    if old:
+    if before:
+        lines = ["### The same rigs before the breakaway probe (the stuck-arm allowance alone)", "",
+                 f"`{rec['command']}` ({rec['finished']}, {rec['git']})", ""]
+    elif old:
         title = "### The same rigs under the old count rule (no allowance for a stuck arm)" + (
             ", margin runs" if r["freeze_moments_per_rig"] == 0 else "")
         lines = [title, "", f"`{rec['command']}` ({rec['finished']}, {rec['git']})", ""]
@@ -502,7 +507,11 @@ def _frozen_rigs_section(rec: dict | None, old: bool = False) -> list[str]:
              f"{r['margin_minutes_per_rig']:g} simulated minutes of the same for the margin), "
              f"{r['freeze_moments_per_rig']} pendulum-encoder freeze moments per rig drawn in 1-29 s, and both "
              "encoders frozen at the first of them. Latency: p50 / p80 / p95 / max (s) after the freeze. "
-             "Goal: no false trip; at least 80 % of freezes within 0.3 s and every one within 0.5 s.", "",
+             "Goal: no false trip; at least 80 % of freezes within 0.3 s and every one within 0.5 s."
+             + (f" Breakaway ramps (`limits.stuck_arm_probe`) on the frictional rigs: {r['frictional']['stuck_arm_probes']}"
+                f" in {r['frictional']['balanced_h']} h of balancing with working encoders, "
+                f"{r['frictional']['stuck_arm_probes_per_balanced_minute']} a minute."
+                if "stuck_arm_probes" in r["frictional"] else ""), "",
              "| family | seed | false trips | balanced (h) | count held (s) | both held (s) | freezes | latency (s) "
              "| within 0.3 s | within 0.5 s | by model / count / stuck-arm limit | after the arm's count moved (s) "
              "| all before the fall limit | both frozen: latency (s) |",
