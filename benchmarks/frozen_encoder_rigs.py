@@ -15,14 +15,16 @@ reference moves by +0.5 rad at 0 s, back at 5 s, and so on every 5 s.
 - Detection: the pendulum count frozen (`frozen_pendulum_encoder`, the sim's fault) at
   `--moments` moments per rig drawn in 1-29 s; how long until the fault, which rule, how far the
   true pendulum had gone, and when the arm's count first changed after the freeze (on a stuck arm
-  no rule can see the freeze before then: docs/design.md). Beside it, both counts frozen
+  no rule that only watches can see the freeze before then; the breakaway probe,
+  `limits.stuck_arm_probe`, makes it move: docs/design.md). Beside it, both counts frozen
   (`frozen_encoder`, a DAQ returning one stale sample) at each rig's first moment.
 
 Every rig and moment comes from numpy's generator seeded by (seed, rig index[, 1]); each
 `--seed` is a separate set, reported apart and pooled. Prints one JSON object.
 
     python benchmarks/frozen_encoder_rigs.py [--seed 1 --seed 2] [--rigs 20] [--moments 3]
-                                             [--seconds 30] [--margin-minutes 3] [--old-rule]
+                                             [--seconds 30] [--margin-minutes 3] [--stuck-arm-probe S]
+                                             [--old-rule]
 """
 
 from __future__ import annotations
@@ -237,6 +239,8 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=30.0, help="s of the schedule per rig for the false trips")
     ap.add_argument("--margin-minutes", type=float, default=3.0,
                     help="simulated minutes per frictional rig for the margin runs")
+    ap.add_argument("--stuck-arm-probe", type=float, default=None, metavar="S",
+                    help="limits.stuck_arm_probe for both families (default: the configs'; 0: no breakaway probe)")
     ap.add_argument("--old-rule", action="store_true",
                     help="the count rule as before issue 20 (no allowance for a stuck arm), to compare")
     args = ap.parse_args()
@@ -255,13 +259,15 @@ def main() -> None:
                            "stuck_e_folds": STUCK_E_FOLDS}
     for name, path, frictional in (("frictional", FRICTION_SIM, True), ("ideal", PAPER_SIM, False)):
         base = load_config(path)
+        if args.stuck_arm_probe is not None:
+            base = dataclasses.replace(base, limits=dataclasses.replace(base.limits, stuck_arm_probe=args.stuck_arm_probe))
         sets = [family(base, seed, args, frictional) for seed in seeds]
         pooled = [d for s in sets for d in s["detections"]]
         pooled_both = [d for s in sets for d in s["both_frozen"]]
         out[name] = {
             "config": path.name,
             "limits": {"frozen_time_s": base.limits.frozen_time, "frozen_voltage_V": base.limits.frozen_voltage,
-                       "frozen_residual_rad": base.limits.frozen_residual},
+                       "frozen_residual_rad": base.limits.frozen_residual, "stuck_arm_probe_s": base.limits.stuck_arm_probe},
             "false_trips": sum(s["false_trips"] for s in sets),
             "balanced_h": round(sum(s["balanced_h"] for s in sets), 3),
             "stuck_arm_probes": sum(s["stuck_arm_probes"] for s in sets),

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import statistics
 import subprocess
 import sys
 import time
@@ -33,6 +34,13 @@ SHORT = {
     "frozen_encoder_rigs": ["benchmarks/frozen_encoder_rigs.py", "--seed", "1", "--seed", "2"],
     "frozen_encoder_rigs_old_rule": ["benchmarks/frozen_encoder_rigs.py", "--seed", "1", "--seed", "2",
                                      "--margin-minutes", "0", "--old-rule"],
+    # the breakaway probe's wait: off (the rules as before it), and either side of the shipped 0.3 s
+    "frozen_encoder_rigs_no_probe": ["benchmarks/frozen_encoder_rigs.py", "--seed", "1", "--seed", "2",
+                                     "--stuck-arm-probe", "0"],
+    "frozen_encoder_rigs_probe_0.2": ["benchmarks/frozen_encoder_rigs.py", "--seed", "1", "--seed", "2",
+                                      "--stuck-arm-probe", "0.2"],
+    "frozen_encoder_rigs_probe_0.4": ["benchmarks/frozen_encoder_rigs.py", "--seed", "1", "--seed", "2",
+                                      "--stuck-arm-probe", "0.4"],
     # and its false trips over the margin runs too (no freezes)
     "frozen_encoder_rigs_old_rule_margin": ["benchmarks/frozen_encoder_rigs.py", "--seed", "1", "--seed", "2",
                                             "--moments", "0", "--old-rule"],
@@ -319,7 +327,7 @@ def render() -> str:
                   f"{r['identical_results']}; balanced {100 * r['balanced_fraction']:.1f} %. Goal (<= 60 s, >= 1.7x): "
                   f"{'met' if r['meets_goal'] else 'not met'}.", ""]
     lines += _frozen_rigs_section(load("frozen_encoder_rigs"))
-    lines += _frozen_rigs_section(load("frozen_encoder_rigs_3a07d2e"), before=True)  # before the breakaway probe
+    lines += _probe_wait_lines({name: load(name) for name in PROBE_WAITS}, load("friction_compensation"))
     lines += _frozen_rigs_section(load("frozen_encoder_rigs_old_rule"), old=True)
     lines += _frozen_rigs_section(load("frozen_encoder_rigs_old_rule_margin"), old=True)
     rec = load("friction_compensation")
@@ -480,17 +488,53 @@ def _identify_lines(rec: dict | None) -> list[str]:
     return lines
 
 
-def _frozen_rigs_section(rec: dict | None, old: bool = False, before: bool = False) -> list[str]:
+PROBE_WAITS = ("frozen_encoder_rigs_no_probe", "frozen_encoder_rigs_probe_0.2", "frozen_encoder_rigs",
+               "frozen_encoder_rigs_probe_0.4")
+
+
+def _probe_wait_lines(recs: dict[str, dict | None], friction: dict | None) -> list[str]:
+    """The breakaway probe's wait against detection (the frozen-encoder rigs records) and against
+    the hold (the friction record's shipped-law cases with that wait)."""
+    recs = {k: v for k, v in recs.items() if v}
+    if not recs:
+        return []
+    holds: dict[float, list[float]] = {}
+    if friction:
+        shipped = [c for c in friction["result"]["cases"] if c["rig"] != "ideal plant"]
+        for c in shipped:
+            law = c["law"]
+            wait = (0.0 if law.startswith("the shipped law without the breakaway probe") else
+                    0.3 if law.startswith("the shipped config's law") else
+                    float(law.rsplit("after ", 1)[1].split()[0]) if law.startswith("the shipped law, breakaway probe after")
+                    else None)
+            if wait is not None:
+                holds.setdefault(wait, []).append(c["hold_error_rad"]["p95"])
+    lines = ["### The breakaway probe's wait (`limits.stuck_arm_probe`)", "",
+             "Frictional rigs of the family above, both seeds (one record each, commands below), and the "
+             "shipped frictional law's hold on the friction benchmark's ten rigs (p95 over 10 starts, the range "
+             "over the rigs and its median; `python benchmarks/friction_compensation.py`). Shipped: 0.3 s.", "",
+             "| wait (s) | freezes within 0.3 s | within 0.5 s | latest (s) | false trips | ramps a balanced minute "
+             "| hold p95 (rad) | record |", "|---|---|---|---|---|---|---|---|"]
+    for name, rec in sorted(recs.items(), key=lambda kv: kv[1]["result"]["frictional"]["limits"].get("stuck_arm_probe_s", 0.3)):
+        fam = rec["result"]["frictional"]
+        wait = fam["limits"].get("stuck_arm_probe_s", 0.3)
+        d = fam["detection_summary"]
+        hold = holds.get(wait)
+        hold_text = f"{min(hold):.3f}-{max(hold):.3f} (median {statistics.median(hold):.3f})" if hold else "-"
+        lines.append(f"| {wait:g} | {d['within_0.3_s']} of {d['freezes']} ({f(d['share_within_0.3_s'], 2)}) | "
+                     f"{d['within_0.5_s']} | {f(d['detected_after_s']['max'], 3)} | {fam['false_trips']} | "
+                     f"{fam.get('stuck_arm_probes_per_balanced_minute', '-')} | {hold_text} | "
+                     f"`{rec['command']}` ({rec['git']}) |")
+    return lines + [""]
+
+
+def _frozen_rigs_section(rec: dict | None, old: bool = False) -> list[str]:
     """The frozen-encoder rules over the rig families: false trips, the detection distributions
-    (`old`: the same rigs under the count rule as it was before issue 20; `before`: the record
-    from before the breakaway probe; both to compare)."""
+    (`old`: the same rigs under the count rule as it was before issue 20, to compare)."""
     if not rec:
         return []
     r = rec["result"]
-    if before:
-        lines = ["### The same rigs before the breakaway probe (the stuck-arm allowance alone)", "",
-                 f"`{rec['command']}` ({rec['finished']}, {rec['git']})", ""]
-    elif old:
+    if old:
         title = "### The same rigs under the old count rule (no allowance for a stuck arm)" + (
             ", margin runs" if r["freeze_moments_per_rig"] == 0 else "")
         lines = [title, "", f"`{rec['command']}` ({rec['finished']}, {rec['git']})", ""]

@@ -148,9 +148,18 @@ def _check_controller(cfg: ControllerConfig) -> None:
                           "needs controller.compensation.disturbance_pole: it learns from the disturbance estimate")
 
 
+# s: the shortest breakaway-probe wait taken; a balanced pendulum on a frictional rig holds both
+# counts still for a few periods to a few hundred milliseconds (docs/design.md)
+STUCK_ARM_PROBE_MIN_S = 0.1
+
+
 def _check_limits(limits: LimitsConfig, swing: SwingUpConfig | None) -> None:
     if limits.engage_angle >= limits.pendulum_angle:
         raise ConfigError("limits.engage_angle", "must be smaller than limits.pendulum_angle")
+    if 0.0 < limits.stuck_arm_probe < STUCK_ARM_PROBE_MIN_S:
+        raise ConfigError("limits.stuck_arm_probe",
+                          f"is {limits.stuck_arm_probe:g} s: 0 (off) or at least {STUCK_ARM_PROBE_MIN_S:g} s (a "
+                          "shorter wait would kick the arm on most still stretches of a normal hold)")
     margin_problem = energy_margin_problem(swing)
     if margin_problem is not None:
         raise ConfigError("controller.swing_up.energy_margin", margin_problem)

@@ -162,7 +162,8 @@ class LimitsConfig(Section):
     frozen_residual: Positive = 0.005
     # s both counts may stand still while balancing on an arm the compensation says can stick
     # before the voltage is ramped until the arm moves, so that a frozen pendulum encoder shows
-    # (rip_daemon/safety/breakaway_probe.py; docs/design.md gives the figures); 0: never
+    # (rip_daemon/safety/breakaway_probe.py; docs/design.md gives the figures); 0: never, else at
+    # least 0.1 s (config.py)
     stuck_arm_probe: NonNegative = 0.3
     max_jump: Positive = 0.5           # rad in one tick
 

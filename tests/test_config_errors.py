@@ -429,6 +429,14 @@ def test_engage_angle_not_below_pendulum_angle(engage):
                  "must be smaller than limits.pendulum_angle")
 
 
+@pytest.mark.parametrize("wait", [0.001, 0.05, 0.099])
+def test_a_breakaway_probe_wait_is_off_or_at_least_a_tenth_of_a_second(wait):
+    config_error(with_value(("limits", "stuck_arm_probe"), wait), "limits.stuck_arm_probe",
+                 "0 (off) or at least 0.1 s")
+    for fine in (0, 0.1, 0.3):
+        config_from_data(with_value(("limits", "stuck_arm_probe"), fine))
+
+
 # ----- NaN and infinities -----------------------------------------------------------------------
 @pytest.mark.parametrize("path", [
     ("plant", "arm_mass"), ("plant", "gravity"), ("loop", "rate_hz"), ("controller", "lqr", "R"),

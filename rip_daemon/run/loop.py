@@ -183,7 +183,8 @@ class ControlLoop:
             self._check_stall(t, alpha, beta)
         u = self._write(t, sup.output(t, u))  # what the motor really gets (NaN: unknown)
         if stepped:  # unknown (NaN): the last voltage the device confirmed is the best guess there is
-            ctrl.applied(u if u == u else self.driver.last_written)
+            # a breakaway ramp's excess is stiction's, not the linear model's (safety/breakaway_probe.py)
+            ctrl.applied((u if u == u else self.driver.last_written) - sup.probe_excess)
         saturated = ctrl.saturated and balancing
         self._record(t, r, alpha, beta, u, late, wall_started, t_ref, balancing, saturated)
 

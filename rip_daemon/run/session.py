@@ -234,6 +234,7 @@ def build_session(config: Config, clock: Clock, *, engage_at_once: bool = False,
                             swing_up=config.controller.swing_up,
                             pendulum_energy=FurutaDynamics(config.plant).pendulum_energy,
                             arm_may_stick=_arm_may_stick(config),
+                            arm_deadband=config.controller.compensation.deadband if _arm_may_stick(config) else 0.0,
                             catch_region=catch_check(config, design, controller))
     telemetry = None
     if telemetry_path:

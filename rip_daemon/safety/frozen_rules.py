@@ -21,16 +21,17 @@ class FrozenEncoderRules:
     """Whether an encoder has stopped counting, judged one tick at a time."""
 
     def __init__(self, limits: LimitsConfig, period_s: float, pendulum_check: Optional[FrozenPendulumCheck],
-                 arm_may_stick: bool) -> None:
+                 arm_may_stick: bool, arm_deadband: float = 0.0) -> None:
         """`pendulum_check`: the model-based check, if the design gives one; `arm_may_stick`: the
-        config's compensation declares friction that can hold the arm still."""
+        config's compensation declares a deadband or friction that can hold the arm still;
+        `arm_deadband` (V): the deadband it declares, where a breakaway ramp starts."""
         self.limits = limits
         self._check = pendulum_check
         # the pendulum count's hold, not counting what an arm stiction holds explains
         self._beta_still = StillCountClock(limits.frozen_time, period_s, limits.frozen_voltage if arm_may_stick else 0.0,
                                            pendulum_check.eq.growth_rate if pendulum_check is not None else None)
         self.probe = (BreakawayProbe(limits.stuck_arm_probe, period_s, limits.frozen_voltage,
-                                     min(2.0 * limits.frozen_voltage, limits.voltage))
+                                     min(2.0 * limits.frozen_voltage, limits.voltage), start_v=arm_deadband)
                       if arm_may_stick and limits.stuck_arm_probe > 0.0 else None)
         self._alpha_still_since = 0.0
         self._check_restart = True  # the model check starts its fit afresh at the next regular sample
@@ -48,7 +49,7 @@ class FrozenEncoderRules:
         """One balancing tick (`irregular`: the reading is held or late, so the model check skips
         it and restarts after it): what is frozen, else None."""
         if self.probe is not None:
-            self.probe.observe(da, db)
+            self.probe.observe(da, db, irregular)
         lim, check = self.limits, self._check
         if check is not None:
             if irregular:

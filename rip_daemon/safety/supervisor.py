@@ -12,8 +12,9 @@ balancing, swinging_up --(a host stall longer than loop.max_stall_s, or after wh
 any --(stop)--> stopped
 
 The loop only reports what happened (a reading, a missed reading, a driver error, how late a tick
-was) and asks `output()` what to write: the controller's voltage in `balancing` and `swinging_up`, else
-0 V, in the very tick the state changes. Each fault is a `FaultKind`: whether it latches, its exit code.
+was) and asks `output()` what to write: the controller's voltage in `balancing` and `swinging_up`
+(while balancing on an arm that may stick, a breakaway ramp when both counts stood still:
+breakaway_probe.py), else 0 V, in the very tick the state changes. Each fault is a `FaultKind`: whether it latches, its exit code.
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ class Supervisor(TimingChecks):
                  pendulum_check: FrozenPendulumCheck | None = None,
                  swing_up: SwingUpConfig | None = None,
                  pendulum_energy: Callable[[float, float], float] | None = None,
-                 arm_may_stick: bool = False,
+                 arm_may_stick: bool = False, arm_deadband: float = 0.0,
                  catch_region: Callable[[float, float], bool] | None = None,
                  stall_rule: StallRule | None = None) -> None:
         self.limits = limits
@@ -86,7 +87,8 @@ class Supervisor(TimingChecks):
         self._hanging = HoldTimer()   # hanging and still, for starting a swing-up
         self._fault_until = 0.0
         # the frozen-encoder rules; arm_may_stick: the config's friction may hold the arm
-        self._frozen_rules = FrozenEncoderRules(limits, period_s, pendulum_check, arm_may_stick)
+        self._frozen_rules = FrozenEncoderRules(limits, period_s, pendulum_check, arm_may_stick, arm_deadband)
+        self.probe_excess = 0.0  # V the last output() added to the law's voltage (a breakaway ramp)
         self._irregular_sample = False  # this tick's reading is held or late: the check skips it
         self._swing = swing_up
         self._swing_allowed = swing_up is not None  # on_fall: wait ends it at the first fall
@@ -228,12 +230,17 @@ class Supervisor(TimingChecks):
     def output(self, t: float, u: float) -> float:
         """The voltage that may be written now: the controller's `u` while balancing or swinging
         up (while balancing with a breakaway probe due, the probe's ramp), else 0 V."""
+        self.probe_excess = 0.0
         if self.state is not State.BALANCING and self.state is not State.SWINGING_UP:
             return 0.0
         if not math.isfinite(u):
             self.fault(t, FaultKind.NON_FINITE_OUTPUT, f"the controller asked for {u!r} V")
             return 0.0
-        return self._frozen_rules.shape(u) if self.state is State.BALANCING else u
+        if self.state is State.BALANCING:
+            written = self._frozen_rules.shape(u)
+            self.probe_excess = written - u
+            return written
+        return u
 
     @property
     def stuck_arm_probes(self) -> int:
