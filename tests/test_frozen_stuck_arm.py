@@ -1,7 +1,7 @@
 """The frozen-pendulum count rule on an arm that stiction may hold (rip_daemon/safety/still_count.py):
 a balanced pendulum on a stuck arm is not a frozen encoder for longer than frozen_time, a moving or
-hard-driven arm is judged as before, and a freeze on a frictional rig is still caught, within
-0.5 s (a stuck arm is freed by the breakaway probe: docs/design.md)."""
+hard-driven arm is judged as before, and a freeze on a frictional rig is still caught within 0.5 s
+(on an arm stiction holds, once the breakaway probe has freed it: tests/test_breakaway_probe.py)."""
 
 from __future__ import annotations
 
@@ -141,9 +141,10 @@ FREEZES = (0.9, 1.35, 1.8, 2.3)  # s: through a step and its hold
 
 
 def test_a_frozen_pendulum_encoder_on_a_frictional_rig_is_caught(friction_config):
-    """Caught within 0.5 s of the freeze (on an arm stiction holds, once the breakaway probe has
-    freed it: tests/test_breakaway_probe.py), the motor cut from that tick (the sim's voltage),
-    most within 0.3 s (benchmarks/frozen_encoder_rigs.py measures the distribution over the family)."""
+    """Caught within 0.5 s of the freeze, the motor cut from that tick (the sim's voltage), most
+    within 0.3 s (benchmarks/frozen_encoder_rigs.py measures the distribution over the family).
+    These moments do not need the breakaway probe; the freezes on a stuck arm that do are
+    tests/test_breakaway_probe.py's."""
     within = 0
     for rig in RIGS:
         for at in FREEZES[::2] if rig is RIGS[1] else FREEZES[1::2]:
