@@ -184,7 +184,11 @@ def test_commission_tunes_a_mismatched_rig_and_the_result_loads(tmp_path: Path) 
     rig = yaml.safe_load(RIG_CONFIG)["driver"]["sim"]["plant"]
     for name in ("pendulum_length", "arm_length"):
         assert abs(getattr(tuned.plant, name) / rig[name] - 1) < abs(table1().__dict__[name] / rig[name] - 1)
-    assert tuned.controller.compensation is not None and tuned.controller.compensation.deadband > 0.3
+    comp = tuned.controller.compensation
+    assert comp is not None and comp.deadband > 0.3
+    # the shipped frictional law's learning and rest threshold, no integral (the input set none)
+    assert (comp.disturbance_pole, comp.adapt_rate, comp.rest_threshold) == (-60.0, 3.0, 0.4)
+    assert tuned.controller.integral is None
     assert tuned.controller.input_delay_s == pytest.approx(PERIOD, rel=0.2)   # the rig reads one tick late
     assert tuned.driver.kind == "sim" and tuned.limits.voltage == 10
     v = result["verify"]
@@ -197,6 +201,29 @@ def test_commission_tunes_a_mismatched_rig_and_the_result_loads(tmp_path: Path) 
     assert sorted(p.name for p in report.iterdir()) == ["commission.md", "identification.png", "robustness.png",
                                                          "verification.png"]
     assert "Verdict: passed." in (report / "commission.md").read_text()
+
+
+def test_the_compensation_keeps_the_input_s_settings_and_states_each_default() -> None:
+    """Beside the identified amplitudes: the input's learning rate, rest threshold, band and
+    integral when it gives them; otherwise the shipped frictional law's, each said."""
+    from rip_daemon.commission.tuning import controller_block
+
+    identified = {"compensation": {"deadband": 0.61, "coulomb": 0.55}}
+    plant = table1()
+    block, stated = controller_block({}, identified, plant, 10.0, False)
+    assert block["compensation"] == {"deadband": 0.61, "coulomb": 0.55, "disturbance_pole": -60.0,
+                                     "adapt_rate": 3.0, "rest_threshold": 0.4}
+    assert "integral" not in block
+    assert sum("controller.compensation." in line for line in stated) == 3
+    given = {"controller": {"compensation": {"deadband": 0.9, "coulomb": 0.1, "adapt_rate": 1.0,
+                                             "rest_threshold": 0.2, "band": 0.05},
+                            "integral": {"weight": 5.0}}}
+    block, stated = controller_block(given, identified, plant, 10.0, False)
+    assert block["compensation"] == {"deadband": 0.61, "coulomb": 0.55, "disturbance_pole": -60.0,
+                                     "adapt_rate": 1.0, "rest_threshold": 0.2, "band": 0.05}
+    assert block["integral"] == {"weight": 5.0}
+    assert [line for line in stated if "compensation" in line] == [
+        "controller.compensation.disturbance_pole: -60 1/s, config/friction-sim.yaml's (the input gave none)"]
 
 
 def test_an_existing_output_is_refused_before_anything_moves(tmp_path: Path) -> None:

@@ -1,7 +1,8 @@
 """Commissioning step 3: the controller and reference blocks designed from the identified rig.
 
 The user's LQR weights and observer poles are kept when given, else the paper's (stated in the
-output). The compensation comes from the identified deadband and Coulomb friction; the swing-up's
+output). The compensation comes from the identified deadband and Coulomb friction, with the shipped
+frictional law's learning and rest threshold unless the input sets them; the swing-up's
 arm-tip acceleration from what the voltage limit gives the identified motor; the shaping's
 acceleration from the lean a constant arm acceleration causes (beta = L1 alpha'' / g for the
 linearised pendulum), so a move leans the pendulum by a stated bound whatever the rig. The
@@ -21,8 +22,15 @@ from furuta import FurutaDynamics, FurutaParameters
 DEFAULT_Q = [15.0, 1.0, 0.1, 0.1]   # the paper's weights (config/paper-sim.yaml)
 DEFAULT_R = 1.0
 DEFAULT_POLES = [-22.0, -24.0]      # the paper's observer poles, 1/s
-INTEGRAL_WEIGHT = 10.0              # the integral of (alpha - r), against the arm's friction
-DISTURBANCE_POLE = -60.0            # 1/s, identify's suggestion beside the feedforward
+# The compensation: config/friction-sim.yaml's law, the one benchmarks/friction_compensation.py
+# found to hold best on rigs whose friction its config does not describe: the identified
+# amplitudes fed forward, the disturbance the observer sees left, the two amplitudes learnt online
+# from it, and a stuck arm left alone below REST_THRESHOLD (the input's own values when it gives
+# them). It replaced integral action (weight 10) beside the feedforward (docs/design.md gives the
+# commission benchmark's figures with each).
+DISTURBANCE_POLE = -60.0            # 1/s
+ADAPT_RATE = 3.0                    # 1/s
+REST_THRESHOLD = 0.4                # V
 # The share of the arm-tip acceleration the voltage limit gives from rest that the swing-up may
 # ask for when the input config sets none: the rest is headroom for the pull back to the start
 # and the compensation (back-EMF costs little at pumping speeds: about 7 % on Table 1's rig).
@@ -59,10 +67,9 @@ def controller_block(base: dict[str, Any], identified: dict[str, Any], plant: Fu
     block: dict[str, Any] = {"lqr": lqr, "observer": {"poles": list(poles)}}
     comp = identified["compensation"]
     if comp["deadband"] > 0 or comp["coulomb"] > 0:
-        block["integral"] = copy.deepcopy(given.get("integral")) or {"weight": INTEGRAL_WEIGHT}
         block["compensation"] = {"deadband": round(float(comp["deadband"]), 4), "coulomb": round(float(comp["coulomb"]), 4),
-                                 "disturbance_pole": DISTURBANCE_POLE}
-    elif given.get("integral") is not None:
+                                 **_compensation_settings(given.get("compensation") or {}, stated)}
+    if given.get("integral") is not None:
         block["integral"] = copy.deepcopy(given["integral"])
     if swing_up:
         swing = dict(given.get("swing_up") or {})
@@ -74,6 +81,22 @@ def controller_block(base: dict[str, Any], identified: dict[str, Any], plant: Fu
         swing.setdefault("on_fall", "swing_up")
         block["swing_up"] = swing
     return block, stated
+
+
+def _compensation_settings(given: dict[str, Any], stated: list[str]) -> dict[str, Any]:
+    """The compensation's settings beside the identified amplitudes: the input's where it gives
+    them, else the shipped frictional law's (each default stated)."""
+    out: dict[str, Any] = {}
+    for key, default, what in (("disturbance_pole", DISTURBANCE_POLE, "1/s"), ("adapt_rate", ADAPT_RATE, "1/s"),
+                               ("rest_threshold", REST_THRESHOLD, "V")):
+        if given.get(key) is not None:
+            out[key] = given[key]
+        else:
+            out[key] = default
+            stated.append(f"controller.compensation.{key}: {default:g} {what}, config/friction-sim.yaml's (the input gave none)")
+    if given.get("band") is not None:  # the input's "at rest" band, as given
+        out["band"] = given["band"]
+    return out
 
 
 def swing_acceleration(plant: FurutaParameters, voltage_limit: float) -> float:
