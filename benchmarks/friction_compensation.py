@@ -88,7 +88,7 @@ def laws(base) -> dict[str, dict]:
     out["the shipped config's law (learnt, rate 3, rest threshold 0.4 V)"] = {"compensation": shipped}
     out["the shipped law without the breakaway probe (limits.stuck_arm_probe 0)"] = {
         "compensation": shipped, "limits": {"stuck_arm_probe": 0.0}}
-    for wait in (0.2, 0.4):  # the probe's wait against the hold (its detection: benchmarks/frozen_encoder_rigs.py)
+    for wait in (0.3, 0.4):  # the probe's wait against the hold (its detection: benchmarks/frozen_encoder_rigs.py)
         out[f"the shipped law, breakaway probe after {wait:g} s"] = {"compensation": shipped,
                                                                      "limits": {"stuck_arm_probe": wait}}
     out["the shipped law started from 75 % of the config's friction and deadband"] = {

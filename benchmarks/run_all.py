@@ -34,13 +34,15 @@ SHORT = {
     "frozen_encoder_rigs": ["benchmarks/frozen_encoder_rigs.py", "--seed", "1", "--seed", "2"],
     "frozen_encoder_rigs_old_rule": ["benchmarks/frozen_encoder_rigs.py", "--seed", "1", "--seed", "2",
                                      "--margin-minutes", "0", "--old-rule"],
-    # the breakaway probe's wait: off (the rules as before it), and either side of the shipped 0.3 s
+    # the breakaway probe's wait: off (the rules as before it), and longer than the shipped 0.2 s;
+    # and the shipped wait on a third seed's set, drawn after the wait was chosen on the first two
     "frozen_encoder_rigs_no_probe": ["benchmarks/frozen_encoder_rigs.py", "--seed", "1", "--seed", "2",
                                      "--stuck-arm-probe", "0"],
-    "frozen_encoder_rigs_probe_0.2": ["benchmarks/frozen_encoder_rigs.py", "--seed", "1", "--seed", "2",
-                                      "--stuck-arm-probe", "0.2"],
+    "frozen_encoder_rigs_probe_0.3": ["benchmarks/frozen_encoder_rigs.py", "--seed", "1", "--seed", "2",
+                                      "--stuck-arm-probe", "0.3"],
     "frozen_encoder_rigs_probe_0.4": ["benchmarks/frozen_encoder_rigs.py", "--seed", "1", "--seed", "2",
                                       "--stuck-arm-probe", "0.4"],
+    "frozen_encoder_rigs_seed3": ["benchmarks/frozen_encoder_rigs.py", "--seed", "3"],
     # and its false trips over the margin runs too (no freezes)
     "frozen_encoder_rigs_old_rule_margin": ["benchmarks/frozen_encoder_rigs.py", "--seed", "1", "--seed", "2",
                                             "--moments", "0", "--old-rule"],
@@ -488,8 +490,8 @@ def _identify_lines(rec: dict | None) -> list[str]:
     return lines
 
 
-PROBE_WAITS = ("frozen_encoder_rigs_no_probe", "frozen_encoder_rigs_probe_0.2", "frozen_encoder_rigs",
-               "frozen_encoder_rigs_probe_0.4")
+PROBE_WAITS = ("frozen_encoder_rigs_no_probe", "frozen_encoder_rigs", "frozen_encoder_rigs_probe_0.3",
+               "frozen_encoder_rigs_probe_0.4", "frozen_encoder_rigs_seed3")
 
 
 def _probe_wait_lines(recs: dict[str, dict | None], friction: dict | None) -> list[str]:
@@ -498,13 +500,16 @@ def _probe_wait_lines(recs: dict[str, dict | None], friction: dict | None) -> li
     recs = {k: v for k, v in recs.items() if v}
     if not recs:
         return []
+    from rip_daemon.config_sections import LimitsConfig  # the renderer imports the project anyway
+
+    shipped_wait = LimitsConfig.__dataclass_fields__["stuck_arm_probe"].default
     holds: dict[float, list[float]] = {}
     if friction:
         shipped = [c for c in friction["result"]["cases"] if c["rig"] != "ideal plant"]
         for c in shipped:
             law = c["law"]
             wait = (0.0 if law.startswith("the shipped law without the breakaway probe") else
-                    0.3 if law.startswith("the shipped config's law") else
+                    shipped_wait if law.startswith("the shipped config's law") else
                     float(law.rsplit("after ", 1)[1].split()[0]) if law.startswith("the shipped law, breakaway probe after")
                     else None)
             if wait is not None:
@@ -512,16 +517,18 @@ def _probe_wait_lines(recs: dict[str, dict | None], friction: dict | None) -> li
     lines = ["### The breakaway probe's wait (`limits.stuck_arm_probe`)", "",
              "Frictional rigs of the family above, both seeds (one record each, commands below), and the "
              "shipped frictional law's hold on the friction benchmark's ten rigs (p95 over 10 starts, the range "
-             "over the rigs and its median; `python benchmarks/friction_compensation.py`). Shipped: 0.3 s.", "",
-             "| wait (s) | freezes within 0.3 s | within 0.5 s | latest (s) | false trips | ramps a balanced minute "
-             "| hold p95 (rad) | record |", "|---|---|---|---|---|---|---|---|"]
-    for name, rec in sorted(recs.items(), key=lambda kv: kv[1]["result"]["frictional"]["limits"].get("stuck_arm_probe_s", 0.3)):
+             f"over the rigs and its median; `python benchmarks/friction_compensation.py`). Shipped: "
+             f"{shipped_wait:g} s; seed 3's set was drawn after it was chosen on the first two.", "",
+             "| wait (s) | seeds | freezes within 0.3 s | within 0.5 s | latest (s) | false trips | ramps a balanced "
+             "minute | hold p95 (rad) | record |", "|---|---|---|---|---|---|---|---|---|"]
+    for name, rec in recs.items():
         fam = rec["result"]["frictional"]
-        wait = fam["limits"].get("stuck_arm_probe_s", 0.3)
+        wait = fam["limits"]["stuck_arm_probe_s"]
         d = fam["detection_summary"]
         hold = holds.get(wait)
         hold_text = f"{min(hold):.3f}-{max(hold):.3f} (median {statistics.median(hold):.3f})" if hold else "-"
-        lines.append(f"| {wait:g} | {d['within_0.3_s']} of {d['freezes']} ({f(d['share_within_0.3_s'], 2)}) | "
+        seeds = ", ".join(str(x) for x in rec["result"]["seeds"])
+        lines.append(f"| {wait:g} | {seeds} | {d['within_0.3_s']} of {d['freezes']} ({f(d['share_within_0.3_s'], 2)}) | "
                      f"{d['within_0.5_s']} | {f(d['detected_after_s']['max'], 3)} | {fam['false_trips']} | "
                      f"{fam.get('stuck_arm_probes_per_balanced_minute', '-')} | {hold_text} | "
                      f"`{rec['command']}` ({rec['git']}) |")

@@ -164,7 +164,7 @@ class LimitsConfig(Section):
     # before the voltage is ramped until the arm moves, so that a frozen pendulum encoder shows
     # (rip_daemon/safety/breakaway_probe.py; docs/design.md gives the figures); 0: never, else at
     # least 0.1 s (config.py)
-    stuck_arm_probe: NonNegative = 0.3
+    stuck_arm_probe: NonNegative = 0.2
     max_jump: Positive = 0.5           # rad in one tick
 
 

@@ -66,11 +66,12 @@ def test_the_ramp_is_bounded_in_voltage_and_time_once_a_hold() -> None:
 
 
 def test_a_law_that_turns_round_or_asks_for_nothing_or_a_held_reading_ends_the_ramp() -> None:
-    for after in (-0.01, 0.0):  # the law's sign flips, or it asks for 0 V: its own voltage, and no new ramp
+    for after in (-0.01, 0.0):  # the law's sign flips, or it asks for 0 V: its own voltage, the wait anew
         probe = BreakawayProbe(0.3, T, stuck_below_v=2.0, ceiling_v=4.0, start_v=0.65)
         assert still_ticks(probe, 61, 0.01)[-1] == pytest.approx(0.65 + STEP)
         assert still_ticks(probe, 1, after) == [after]
-        assert still_ticks(probe, 30, 0.01) == [0.01] * 30 and probe.probes == 1
+        assert still_ticks(probe, 59, 0.01) == [0.01] * 59 and probe.probes == 1
+        assert still_ticks(probe, 1, 0.01) == pytest.approx([0.65]) and probe.probes == 2
     probe = BreakawayProbe(0.3, T, stuck_below_v=2.0, ceiling_v=4.0, start_v=0.65)
     assert still_ticks(probe, 61, 0.3)[-1] == pytest.approx(0.65 + STEP)
     assert still_ticks(probe, 1, 0.3, irregular=True) == [0.3]  # held or late: the wait starts again

@@ -9,7 +9,9 @@ the law pushes as the ramp starts: from the compensation's deadband (below it th
 nothing), RAMP_V_PER_S at a time, until the arm count changes, at most PROBE_LONGEST_S and at most
 the ceiling. The arm's motion then drags a working pendulum out of its count, and the model rule
 (pendulum_check.py) sees a frozen one. A law that turns round or asks for 0 V, a held or late
-reading, or the end of balancing ends the ramp. What the ramp adds beyond the law is not a
+reading, or the end of balancing ends the ramp and starts the wait anew; a ramp that ran its
+whole time without the arm moving is not repeated until a count changes (the arm's encoder may
+be the frozen one, or stiction holds at the ceiling). What the ramp adds beyond the law is not a
 voltage the linear model knows (stiction takes it while the arm is stuck), so the loop keeps it
 out of the observer (Supervisor.probe_excess) as the controller keeps its friction feedforward out.
 """
@@ -68,8 +70,11 @@ class BreakawayProbe:
             self.probes += 1
             self._sign = math.copysign(1.0, u)
             self._level = max(abs(u), self.start_v)
-        elif u * self._sign <= 0.0 or self._ramp_s >= PROBE_LONGEST_S - 1e-9:
-            self._level = 0.0  # the law turned round or asks for 0 V, or the ramp has run its time
+        elif u * self._sign <= 0.0:  # the law turned round or asks for 0 V: its voltage, and the wait anew
+            self._level = self._ramp_s = self._still_s = 0.0
+            return u
+        elif self._ramp_s >= PROBE_LONGEST_S - 1e-9:  # run its time: not again until a count changes
+            self._level = 0.0
             return u
         else:
             self._level = min(self._level + self.step_v, self.ceiling_v)
