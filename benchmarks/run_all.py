@@ -902,6 +902,17 @@ def _commission_lines() -> list[str]:
     if fractions:
         lines += [f"The check's passed fraction on the commissioned rigs ({r['samples']} samples each): "
                   + ", ".join(fractions) + ".", ""]
+    lines += [_commission_starts_line("Over every start of the commissioned rigs", r), ""]
+    law = load("commission_0848480")   # before the shipped frictional law replaced integral action
+    if law:
+        lr = law["result"]
+        holds = {e["index"]: max(e["commissioned"]["hold_error_rad"]) for e in lr["per_rig"] if e.get("commissioned")}
+        lines += [f"Before commission designed the shipped frictional law (learnt amplitudes, rest threshold) in place "
+                  f"of integral action beside the feedforward, `{law['command']}` ({law['finished']}, {law['git']}), "
+                  f"the same rigs: commissioned {lr['commissioned']['rigs']} of {lr['rigs']}, "
+                  f"{lr['commissioned']['rigs_holding_within_goal']} of them within 0.015 rad at every start; the worst "
+                  "start's hold error by rig: " + ", ".join(f"rig {i} {f(h, 3)}" for i, h in sorted(holds.items()))
+                  + " rad. " + _commission_starts_line("Over every start", lr), ""]
     earlier = load("commission_e71c17a")   # before the joint draws and the fit's restarts
     if earlier:
         er = earlier["result"]
@@ -912,6 +923,17 @@ def _commission_lines() -> list[str]:
                   + "; ".join(f"rig {e['index']}: {cell(' '.join(e['commission_error'].get('error', [])))[:160]}..."
                               for e in er["per_rig"] if e.get("commissioned") is None) + ".", ""]
     return lines
+
+
+def _commission_starts_line(lead: str, r: dict) -> str:
+    """The hold error 6-7 s after the step pooled over every start of every commissioned rig."""
+    errors = sorted(x for e in r["per_rig"] if e.get("commissioned") for x in e["commissioned"]["hold_error_rad"]
+                    if x is not None)
+    if not errors:
+        return ""
+    within = sum(x <= 0.015 for x in errors)
+    return (f"{lead} ({len(errors)}), the hold error 6-7 s after the step: median {statistics.median(errors):.4f} rad, "
+            f"the largest {errors[-1]:.4f} rad, {within} of {len(errors)} within 0.015 rad.")
 
 
 def _driver_summary(result: dict) -> dict:

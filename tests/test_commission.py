@@ -189,6 +189,7 @@ def test_commission_tunes_a_mismatched_rig_and_the_result_loads(tmp_path: Path) 
     # the shipped frictional law's learning and rest threshold, no integral (the input set none)
     assert (comp.disturbance_pole, comp.adapt_rate, comp.rest_threshold) == (-60.0, 3.0, 0.4)
     assert tuned.controller.integral is None
+    assert "commission 3/6: default: controller.compensation.adapt_rate: 3 1/s" in done.stderr  # said, not only written
     assert tuned.controller.input_delay_s == pytest.approx(PERIOD, rel=0.2)   # the rig reads one tick late
     assert tuned.driver.kind == "sim" and tuned.limits.voltage == 10
     v = result["verify"]

@@ -176,3 +176,15 @@ def test_holding_the_motor_reverses_less_than_on_the_ideal_plant_and_buzzes_less
     fixed_rms, _ = chatter(FIXED, x0, UNDER)
     assert flips < 0.75 * ideal_flips
     assert rms < 0.75 * fixed_rms
+
+
+def test_design_shows_the_learning_and_the_rest_threshold() -> None:
+    """`design` (text and --json) shows the whole compensation as configured, the learning and the
+    rest threshold included (commission writes them; design is how to read them back)."""
+    from rip_daemon.reports.design_report import law_dict, law_text
+
+    comp = law_dict(SHIPPED)["compensation"]
+    assert (comp["adapt_rate"], comp["rest_threshold"]) == (SHIPPED.controller.compensation.adapt_rate,
+                                                            SHIPPED.controller.compensation.rest_threshold)
+    text = law_text(SHIPPED)
+    assert "learnt online at 3 1/s" in text and "a stuck arm left alone below 0.4 V" in text

@@ -174,7 +174,8 @@ def test_design_shows_the_integral_gain_and_the_compensation(tmp_path):
     assert text.returncode == 0 and "K_i = " in text.stdout and "compensation: deadband 0.65 V, Coulomb 0.6 V" in text.stdout
     out = _json.loads(run_cli("design", "--config", str(path), "--json", cwd=tmp_path).stdout)
     assert out["K_i"] != 0.0 and out["compensation"] == {"deadband": 0.65, "coulomb": 0.6, "band": 0.02,
-                                                         "disturbance_pole": None}
+                                                         "disturbance_pole": None, "adapt_rate": None,
+                                                         "rest_threshold": 0.0}
     assert out["disturbance_observer"] is None
 
 

@@ -152,6 +152,8 @@ def _commission(args: argparse.Namespace, config: Any, so_far: _SoFar) -> int:
     say(3, "design from the identified model")
     tuned, data, stated = _design(config, identified, swing_up=not args.no_swing_up)
     result["stated_defaults"] = stated
+    for line in stated:  # what it chose that the input did not say (also in the file's header)
+        say(3, f"default: {line}")
     say(4, f"check: margins and {args.samples} rigs drawn from the identified uncertainty")
     tuned, data, check, samples = _check(tuned, data, identified, args, so_far)
     result["check"] = check

@@ -69,6 +69,9 @@ def controller_block(base: dict[str, Any], identified: dict[str, Any], plant: Fu
     if comp["deadband"] > 0 or comp["coulomb"] > 0:
         block["compensation"] = {"deadband": round(float(comp["deadband"]), 4), "coulomb": round(float(comp["coulomb"]), 4),
                                  **_compensation_settings(given.get("compensation") or {}, stated)}
+    elif given.get("compensation") is not None:
+        stated.append("controller.compensation: none (identify found neither a deadband nor Coulomb friction; "
+                      "the input's block is not carried over)")
     if given.get("integral") is not None:
         block["integral"] = copy.deepcopy(given["integral"])
     if swing_up:

@@ -138,7 +138,8 @@ def law_dict(config: Config) -> dict[str, Any]:
     comp, swing = config.controller.compensation, config.controller.swing_up
     out: dict[str, Any] = {
         "compensation": None if comp is None else {"deadband": comp.deadband, "coulomb": comp.coulomb,
-                                                   "band": comp.band, "disturbance_pole": comp.disturbance_pole},
+                                                   "band": comp.band, "disturbance_pole": comp.disturbance_pole,
+                                                   "adapt_rate": comp.adapt_rate, "rest_threshold": comp.rest_threshold},
         "swing_up": None,
     }
     if swing is not None:
@@ -154,8 +155,10 @@ def law_text(config: Config) -> str:
     comp, swing = config.controller.compensation, config.controller.swing_up
     lines = []
     if comp is not None:
+        learnt = (f"; learnt online at {comp.adapt_rate:g} 1/s" if comp.adapt_rate is not None else "")
+        rest = (f"; a stuck arm left alone below {comp.rest_threshold:g} V" if comp.rest_threshold > 0 else "")
         lines.append(f"compensation: deadband {comp.deadband:g} V, Coulomb {comp.coulomb:g} V "
-                     f"(at rest below {comp.band:g} rad/s: in the direction of the push)")
+                     f"(at rest below {comp.band:g} rad/s: in the direction of the push){learnt}{rest}")
     if swing is not None:
         reach = swing_up_reach(config)
         lines.append(f"swing-up: energy gain {swing.energy_gain:g} (m/s^2)/unit, at most {swing.max_acceleration:g} m/s^2 "
