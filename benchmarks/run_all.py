@@ -515,7 +515,7 @@ def _probe_wait_lines(recs: dict[str, dict | None], friction: dict | None) -> li
             if wait is not None:
                 holds.setdefault(wait, []).append(c["hold_error_rad"]["p95"])
     lines = ["### The breakaway probe's wait (`limits.stuck_arm_probe`)", "",
-             "Frictional rigs of the family above, both seeds (one record each, commands below), and the "
+             "Frictional rigs of the family above, the seeds listed (one record a row, commands below), and the "
              "shipped frictional law's hold on the friction benchmark's ten rigs (p95 over 10 starts, the range "
              f"over the rigs and its median; `python benchmarks/friction_compensation.py`). Shipped: "
              f"{shipped_wait:g} s; seed 3's set was drawn after it was chosen on the first two.", "",
