@@ -969,7 +969,7 @@ def friction_lines(r: dict, full: bool) -> list[str]:
              f"{r['hold_window_s'][0]:g}-{r['hold_window_s'][1]:g} s after the step; while holding "
              f"({r['chatter_window_s'][0]:g}-{r['chatter_window_s'][1]:g} s) the RMS of the motor's voltage (the part "
              f"beyond the rig's deadband, from the simulated amplifier) and its sign reversals a second. Frozen-encoder "
-             f"rules: {r['frozen_rules']} (issue 20 section 5 is another part).", "",
+             f"rules: {r['frozen_rules']} (their faults; the breakaway probe runs as configured; issue 20 section 5 is another part).", "",
              f"The ideal plant (no friction, no deadband, the paper's LQR), the same starts: hold error median "
              f"{e['median']:.4f}, p95 {e['p95']:.4f} rad (at most {e['max']:.4f}), max |beta| "
              f"{ideal['max_abs_beta_rad']['max']:.3f} rad, motor RMS {_spread(ideal['rms_beyond_deadband_v'], '{:.3f}')} V, "

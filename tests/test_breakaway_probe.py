@@ -191,3 +191,76 @@ def test_simulate_counts_the_ramps(friction_config) -> None:
     assert run_simulation(off, duration=20.0)["stuck_arm_probes"] == 0
     paper = load_config(REPO / "config" / "paper-sim.yaml")
     assert run_simulation(paper, duration=10.0)["stuck_arm_probes"] == 0
+
+
+def test_a_ramp_does_not_outlive_a_fall_and_the_ceiling_is_the_voltage_limit_when_lower(friction_config) -> None:
+    """A fall in the middle of a ramp, then engaging again: 0 V at once, then the law's own voltage
+    for the whole wait and the ramp anew after it. With limits.voltage under twice frozen_voltage
+    the ramp stops at limits.voltage."""
+    lim = dataclasses.replace(friction_config.limits, voltage=3.0, fall_holdoff=0.0, engage_hold=0.0)
+    sup = Supervisor(lim, T, engage_at_once=True, arm_may_stick=True, arm_deadband=0.65)
+    k = 0
+
+    def tick(beta: float, u: float) -> float:
+        nonlocal k
+        sup.observe(k * T, 0.2, beta, u)
+        k += 1
+        return sup.output(k * T, u)
+
+    wait = round(lim.stuck_arm_probe / T)
+    written = [tick(0.0, 0.4) for _ in range(wait + 5)]
+    assert written[:wait] == [0.4] * wait and sup.probe_excess > 0.0  # mid-ramp
+    assert tick(0.45, 0.4) == 0.4 and tick(0.7, 0.4) == 0.0 and sup.state is State.FAULT  # a fall: 0 V
+    for beta in (0.3, 0.0, 0.0):  # back up by hand, each tick a plausible move: engaged again
+        tick(beta, 0.4)
+    assert sup.state is State.BALANCING, sup.fault_reason
+    # the wait from the engagement (the last tick above was its first still one)
+    assert [tick(0.0, 0.4) for _ in range(wait - 2)] == [0.4] * (wait - 2)
+    ramp = [tick(0.0, 0.4) for _ in range(20)]
+    assert ramp[0] == pytest.approx(0.65) and max(ramp) == pytest.approx(3.0)  # limits.voltage, not 4 V
+
+
+def test_the_rules_restart_ends_a_ramp(friction_config) -> None:
+    """What the supervisor calls on engaging and on starting a swing-up ends a ramp and starts
+    the wait anew (whatever state the last driving left it in)."""
+    from rip_daemon.safety.frozen_rules import FrozenEncoderRules
+
+    rules = FrozenEncoderRules(friction_config.limits, T, None, arm_may_stick=True, arm_deadband=0.65)
+    wait = round(friction_config.limits.stuck_arm_probe / T)
+    for k in range(wait + 3):
+        rules.balancing(k * T, 0.2, 0.0, 0.0, 0.0, 0.4, False, "balancing")
+        written = rules.shape(0.4)
+    assert written > 0.65
+    rules.restart(1.0)
+    rules.balancing(1.0, 0.2, 0.0, 0.0, 0.0, 0.4, False, "balancing")
+    assert rules.shape(0.4) == 0.4
+
+
+def test_a_stall_after_a_ramp_tick_predicts_under_the_ramp_the_device_held(friction_config) -> None:
+    """The loop gives the observer the law's voltage on a ramp tick, but the device holds the
+    whole ramp through a host stall: the stall's prediction is told the excess."""
+    s = build_session(sticky_rig(friction_config, *RIGS[0], steps=HOLDS_AND_STEPS), VirtualClock(),
+                      engage_at_once=True)
+    loop, sup, ctrl = s.loop, s.loop.supervisor, s.loop.controller
+    seen: list[tuple] = []
+    propagate = ctrl.propagate
+
+    def recording(missed: int, **kw) -> None:
+        seen.append((missed, kw))
+        propagate(missed, **kw)
+
+    ctrl.propagate = recording
+
+    class StallOnARamp:
+        excess = 0.0
+
+        def poll(self, loop) -> None:
+            if not self.excess and sup.probe_excess > 0.0:
+                self.excess = loop._held_excess
+                loop._propagate_stall(3)  # as the loop does on the first tick after a 3-period stall
+
+    stall = StallOnARamp()
+    loop.services.append(stall)
+    s.run(5.0)
+    assert stall.excess > 0.0 and seen[0] == (3, {"held_excess": stall.excess})
+    assert all(kw == {} for _, kw in seen[1:])  # no other stall in the run

@@ -225,6 +225,12 @@ def test_the_compensation_keeps_the_input_s_settings_and_states_each_default() -
     assert block["integral"] == {"weight": 5.0}
     assert [line for line in stated if "compensation" in line] == [
         "controller.compensation.disturbance_pole: -60 1/s, config/friction-sim.yaml's (the input gave none)"]
+    # an explicit null is the input's choice (fixed amplitudes, no disturbance observer), kept
+    fixed = {"controller": {"compensation": {"disturbance_pole": None}}}
+    block, stated = controller_block(fixed, identified, plant, 10.0, False)
+    assert block["compensation"]["disturbance_pole"] is None and block["compensation"]["adapt_rate"] is None
+    assert block["compensation"]["rest_threshold"] == 0.4
+    parse_config(yaml.safe_dump({**yaml.safe_load(RIG_CONFIG), "controller": {**block, "lqr": {"Q": [15, 1, 0.1, 0.1], "R": 1}}}))
 
 
 def test_an_existing_output_is_refused_before_anything_moves(tmp_path: Path) -> None:

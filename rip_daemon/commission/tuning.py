@@ -92,8 +92,12 @@ def _compensation_settings(given: dict[str, Any], stated: list[str]) -> dict[str
     out: dict[str, Any] = {}
     for key, default, what in (("disturbance_pole", DISTURBANCE_POLE, "1/s"), ("adapt_rate", ADAPT_RATE, "1/s"),
                                ("rest_threshold", REST_THRESHOLD, "V")):
-        if given.get(key) is not None:
+        if key in given:  # the input's, an explicit null (e.g. no learning) included
             out[key] = given[key]
+        elif key == "adapt_rate" and out["disturbance_pole"] is None:  # learning needs the disturbance observer
+            out[key] = None
+            stated.append("controller.compensation.adapt_rate: none (the input turned the disturbance observer "
+                          "off, which learning needs)")
         else:
             out[key] = default
             stated.append(f"controller.compensation.{key}: {default:g} {what}, config/friction-sim.yaml's (the input gave none)")

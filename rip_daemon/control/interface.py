@@ -23,7 +23,9 @@ class Controller(Protocol):
     driver could not say, the loop passes the last voltage it did confirm), which is what its
     estimators must integrate. A law may also offer `propagate(missed)`: after a host stall of
     `missed` periods the loop calls it before the next step, to predict its estimators over them
-    under the voltage the device held (without it they step once, docs/design.md "Host stalls").
+    under the voltage the device held (without it they step once, docs/design.md "Host stalls");
+    after a breakaway ramp it is called as `propagate(missed, held_excess=V)`, V being what the held
+    write had beyond the voltage `applied()` was given.
     """
 
     alpha_dot_hat: float

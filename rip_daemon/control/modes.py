@@ -78,12 +78,13 @@ class SwingUpController:
                              self.balance.feedforward - self.balance.disturbance_hat)
         self.rates.predict(self._rates_u)
 
-    def propagate(self, missed: int) -> None:
+    def propagate(self, missed: int, held_excess: float = 0.0) -> None:
         """The host stalled for `missed` periods: both estimators predict over them under the
-        voltage the device held (the balancing observer only while it is the one in use)."""
+        voltage the device held, `held_excess` (a breakaway ramp's) included (the balancing
+        observer only while it is the one in use)."""
         if not self._pumping:
-            self.balance.propagate(missed)
+            self.balance.propagate(missed, held_excess)
         else:   # the balancing law keeps what is on its way to the motor for the catch (an input delay)
-            self.balance.record_held(missed)
+            self.balance.record_held(missed, held_excess)
         for _ in range(max(0, missed)):
-            self.rates.predict(self._rates_u)
+            self.rates.predict(self._rates_u + held_excess)

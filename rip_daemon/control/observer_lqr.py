@@ -250,24 +250,26 @@ class ObserverLqrController:
         past.pop(0)
         past.append(u)
 
-    def propagate(self, missed: int) -> None:
+    def propagate(self, missed: int, held_excess: float = 0.0) -> None:
         """The host stalled: `missed` periods passed without a tick. Carry the estimate over them
         with the voltage the device held, so the next reading corrects a prediction of now rather
-        than of one period after the last tick (stepping once)."""
+        than of one period after the last tick (stepping once). `held_excess` (V): what the held
+        write had beyond the voltage applied() was given (a breakaway ramp's: held for the whole
+        stall, stiction cannot be assumed to take it)."""
         if missed <= 0:
             return
         # the estimate at the last tick, as step() made it before applied() stepped eta, and the voltage
         x = (self._alpha, self._beta, self.alpha_dot_hat, self.beta_dot_hat)
-        eta = self._predictor.eta_after(x, self._d_raw, self._u_model, missed + 1)
+        eta = self._predictor.eta_after(x, self._d_raw, self._u_model + held_excess, missed + 1)
         self._eta1, self._eta2 = eta[0], eta[1]
         if self._disturbance:
             self._eta3 = eta[2]
-        self.record_held(missed)
+        self.record_held(missed, held_excess)
 
-    def record_held(self, missed: int) -> None:
+    def record_held(self, missed: int, held_excess: float = 0.0) -> None:
         """With an input delay: each missed period the device held the last voltage, so it joins
         the past inputs once a period (the prediction above takes it as acting from the stall's
         start: exact once the stall outlasts the delay, a period or two)."""
         if self._past and missed > 0:
-            held = self._past[-1]
+            held = self._past[-1] + held_excess
             self._past[:] = (self._past + [held] * missed)[-len(self._past):]

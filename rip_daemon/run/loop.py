@@ -72,6 +72,7 @@ class ControlLoop:
         self.state_before_stop: Optional[State] = None  # what the run was doing when it was stopped
         self._truth = driver.ground_truth if isinstance(driver, TruthSource) else None
         self._observer_started = False
+        self._held_excess = 0.0  # V of the last confirmed write that was a breakaway ramp's, not the law's
 
     @property
     def consecutive_late(self) -> int:
@@ -181,10 +182,13 @@ class ControlLoop:
                 u = ctrl.step(alpha, beta, r, enabled=balancing, swinging_up=swinging_up)
         if sup.stalled:
             self._check_stall(t, alpha, beta)
-        u = self._write(t, sup.output(t, u))  # what the motor really gets (NaN: unknown)
+        written = sup.output(t, u)
+        u = self._write(t, written)  # what the motor really gets (NaN: unknown)
+        # a breakaway ramp's excess is stiction's, not the linear model's (safety/breakaway_probe.py);
+        # only what the device confirmed as written carries it
+        self._held_excess = sup.probe_excess if u == written else 0.0
         if stepped:  # unknown (NaN): the last voltage the device confirmed is the best guess there is
-            # a breakaway ramp's excess is stiction's, not the linear model's (safety/breakaway_probe.py)
-            ctrl.applied((u if u == u else self.driver.last_written) - sup.probe_excess)
+            ctrl.applied((u if u == u else self.driver.last_written) - self._held_excess)
         saturated = ctrl.saturated and balancing
         self._record(t, r, alpha, beta, u, late, wall_started, t_ref, balancing, saturated)
 
@@ -245,7 +249,10 @@ class ControlLoop:
         them (a law without `propagate` steps once, as before)."""
         propagate = getattr(self.controller, "propagate", None)
         if propagate is not None and self._observer_started:
-            propagate(missed)
+            if self._held_excess:  # the device held a breakaway ramp through the stall, excess and all
+                propagate(missed, held_excess=self._held_excess)
+            else:
+                propagate(missed)
 
     def _check_stall(self, t: float, alpha: float, beta: float) -> None:
         """The first tick after a stall: the supervisor checks its reading and propagated estimate

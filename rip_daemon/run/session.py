@@ -225,6 +225,7 @@ def build_session(config: Config, clock: Clock, *, engage_at_once: bool = False,
         controller = default_controller(config, design)
     else:
         controller = controller_factory(design, limit)
+    may_stick = _arm_may_stick(config)
     supervisor = Supervisor(config.limits, config.period_s, engage_at_once=engage_at_once,
                             max_consecutive_overruns=config.loop.max_consecutive_overruns,
                             stall_rule=StallRule.from_model(design.A, design.B, limit, config.limits.engage_angle,
@@ -233,8 +234,9 @@ def build_session(config: Config, clock: Clock, *, engage_at_once: bool = False,
                             pendulum_check=_pendulum_check(design, config),
                             swing_up=config.controller.swing_up,
                             pendulum_energy=FurutaDynamics(config.plant).pendulum_energy,
-                            arm_may_stick=_arm_may_stick(config),
-                            arm_deadband=config.controller.compensation.deadband if _arm_may_stick(config) else 0.0,
+                            arm_may_stick=may_stick,
+                            # the configured deadband, where a breakaway ramp starts (not the learnt one)
+                            arm_deadband=config.controller.compensation.deadband if may_stick else 0.0,
                             catch_region=catch_check(config, design, controller))
     telemetry = None
     if telemetry_path:

@@ -13,7 +13,9 @@ reading, or the end of balancing ends the ramp and starts the wait anew; a ramp 
 whole time without the arm moving is not repeated until a count changes (the arm's encoder may
 be the frozen one, or stiction holds at the ceiling). What the ramp adds beyond the law is not a
 voltage the linear model knows (stiction takes it while the arm is stuck), so the loop keeps it
-out of the observer (Supervisor.probe_excess) as the controller keeps its friction feedforward out.
+out of the observer (Supervisor.probe_excess) as the controller keeps its friction feedforward out:
+exact while the arm is stuck, not in the tick or two it slides before its count changes (the
+readings after correct that); a host stall after a ramp tick is predicted under the whole ramp.
 """
 
 from __future__ import annotations
