@@ -9,7 +9,6 @@ import dataclasses
 
 import pytest
 
-from hal.sim.config import FaultConfig
 from rip_daemon.config import load_config
 from rip_daemon.run.clock import VirtualClock
 from rip_daemon.run.session import build_session
@@ -17,7 +16,7 @@ from rip_daemon.safety.breakaway_probe import PROBE_LONGEST_S, RAMP_V_PER_S, Bre
 from rip_daemon.safety.faults import FaultKind, State
 from rip_daemon.safety.supervisor import Supervisor
 from tests.conftest import REPO
-from tests.test_frozen_stuck_arm import HOLDS_AND_STEPS, RIGS, sticky_rig
+from tests.test_frozen_stuck_arm import HOLDS_AND_STEPS, RIGS, freeze_run, sticky_rig
 
 T = 0.005
 STEP = RAMP_V_PER_S * T
@@ -111,24 +110,6 @@ def test_no_ramp_while_swinging_up(friction_config) -> None:
 # freeze moments on the frozen-stuck-arm tests' two rigs at which the arm stays stuck: found by a
 # sweep of 0.5-4.5 s; watching alone faulted them after 0.79-1.21 s
 STUCK_FREEZES = ((0, 1.55), (0, 4.45), (1, 1.55), (1, 3.75))
-
-
-def freeze_run(config, rig: tuple, at: float, probe_s: float):
-    """The pendulum count frozen at `at` on `rig`: the first fault, the sim's voltage each tick and
-    the ramps started by then."""
-    cfg = sticky_rig(config, *rig, steps=HOLDS_AND_STEPS)
-    sim = dataclasses.replace(cfg.driver.settings, faults=(FaultConfig(at=at, kind="frozen_pendulum_encoder"),))
-    cfg = dataclasses.replace(cfg, limits=dataclasses.replace(cfg.limits, stuck_arm_probe=probe_s),
-                              driver=dataclasses.replace(cfg.driver, sections={"sim": sim}))
-    rows: list[tuple[float, float, int]] = []
-
-    class Motor:
-        def poll(self, loop) -> None:
-            rows.append((loop.t, loop.driver.applied_voltage, loop.supervisor.stuck_arm_probes))
-
-    s = build_session(cfg, VirtualClock(), engage_at_once=True, services=[Motor()])
-    s.run(at + 1.5)
-    return s.loop.supervisor.first, rows
 
 
 @pytest.mark.parametrize("rig_index,at", STUCK_FREEZES)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Optional
 
 import pytest
 
@@ -140,6 +141,24 @@ def test_a_frictional_rig_balancing_through_holds_and_steps_is_not_a_frozen_enco
 FREEZES = (0.9, 1.35, 1.8, 2.3)  # s: through a step and its hold
 
 
+def freeze_run(config, rig: tuple, at: float, probe_s: Optional[float] = None):
+    """The pendulum count frozen at `at` on `rig` (`probe_s`: limits.stuck_arm_probe, None the
+    config's): the first fault, and each tick's time, the sim's voltage and the ramps started."""
+    cfg = sticky_rig(config, *rig, steps=HOLDS_AND_STEPS)
+    sim = dataclasses.replace(cfg.driver.settings, faults=(FaultConfig(at=at, kind="frozen_pendulum_encoder"),))
+    limits = cfg.limits if probe_s is None else dataclasses.replace(cfg.limits, stuck_arm_probe=probe_s)
+    cfg = dataclasses.replace(cfg, limits=limits, driver=dataclasses.replace(cfg.driver, sections={"sim": sim}))
+    rows: list[tuple[float, float, int]] = []
+
+    class Motor:
+        def poll(self, loop) -> None:
+            rows.append((loop.t, loop.driver.applied_voltage, loop.supervisor.stuck_arm_probes))
+
+    s = build_session(cfg, VirtualClock(), engage_at_once=True, services=[Motor()])
+    s.run(at + 1.5)
+    return s.loop.supervisor.first, rows
+
+
 def test_a_frozen_pendulum_encoder_on_a_frictional_rig_is_caught(friction_config):
     """Caught within 0.5 s of the freeze, the motor cut from that tick (the sim's voltage), most
     within 0.3 s (benchmarks/frozen_encoder_rigs.py measures the distribution over the family).
@@ -148,20 +167,9 @@ def test_a_frozen_pendulum_encoder_on_a_frictional_rig_is_caught(friction_config
     within = 0
     for rig in RIGS:
         for at in FREEZES[::2] if rig is RIGS[1] else FREEZES[1::2]:
-            cfg = sticky_rig(friction_config, *rig, steps=HOLDS_AND_STEPS)
-            sim = dataclasses.replace(cfg.driver.settings, faults=(FaultConfig(at=at, kind="frozen_pendulum_encoder"),))
-            cfg = dataclasses.replace(cfg, driver=dataclasses.replace(cfg.driver, sections={"sim": sim}))
-            rows: list[tuple[float, float, float]] = []
-
-            class Probe:
-                def poll(self, loop) -> None:
-                    rows.append((loop.t, loop.alpha, loop.driver.applied_voltage))
-
-            s = build_session(cfg, VirtualClock(), engage_at_once=True, services=[Probe()])
-            s.run(at + 1.5)
-            first = s.loop.supervisor.first
+            first, rows = freeze_run(friction_config, rig, at)
             assert first is not None and first.kind is FaultKind.FROZEN_ENCODER, (rig, at, first)
             assert at < first.t <= at + 0.5 + 1e-9, (rig, at, first.t)
-            assert all(v == 0.0 for t, v in ((r[0], r[2]) for r in rows) if t >= first.t - 1e-9), (rig, at)
+            assert all(v == 0.0 for t, v, _ in rows if t >= first.t - 1e-9), (rig, at)
             within += first.t <= at + 0.3 + 1e-9
     assert within >= 3
